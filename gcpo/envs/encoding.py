@@ -1,0 +1,82 @@
+"""The policy's view of a VVC observation: a flat, normalised feature vector.
+
+The env's ``Dict`` observation is in physical units. Policies (BC, PPO) see instead the 19
+features below, all O(1), with angles as sin/cos and the goal errors given explicitly (the
+encoding a feasibility study on this machine found to work). The same function encodes stored
+demonstrations, so BC and PPO see identical inputs.
+
+| index | feature |
+|-------|---------|
+| 0, 1 | sin phi, cos phi |
+| 2 | theta / 90 |
+| 3, 4 | sin psi, cos psi |
+| 5 | (v - 200) / 100 |
+| 6 | mu / 90 |
+| 7, 8 | sin chi, cos chi |
+| 9 | p / 300 |
+| 10 | (h - 5000) / 5000 |
+| 11 | (v_g - 200) / 100 |
+| 12 | mu_g / 90 |
+| 13, 14 | sin chi_g, cos chi_g |
+| 15 | (v_g - v) / 100 |
+| 16 | (mu_g - mu) / 90 |
+| 17 | wrap(chi_g - chi) / 180 |
+| 18 | |wrap(chi_g - chi)| / 180 |
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+N_FEATURES = 19
+"""length of the encoded observation"""
+
+
+def encode_observation(obs: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Encode a (batch of) dict observation(s) into float32 features ``(..., 19)``."""
+    s = np.asarray(obs["observation"], dtype=np.float64)
+    g = np.asarray(obs["desired_goal"], dtype=np.float64)
+    phi, theta, psi, v, mu, chi, p, h = (s[..., i] for i in range(8))
+    vg, mug, chig = g[..., 0], g[..., 1], g[..., 2]
+    r = np.pi / 180.0
+    dchi = (chig - chi + 180.0) % 360.0 - 180.0
+    feats = np.stack(
+        [
+            np.sin(phi * r),
+            np.cos(phi * r),
+            theta / 90.0,
+            np.sin(psi * r),
+            np.cos(psi * r),
+            (v - 200.0) / 100.0,
+            mu / 90.0,
+            np.sin(chi * r),
+            np.cos(chi * r),
+            np.clip(p / 300.0, -3.0, 3.0),
+            (h - 5000.0) / 5000.0,
+            (vg - 200.0) / 100.0,
+            mug / 90.0,
+            np.sin(chig * r),
+            np.cos(chig * r),
+            (vg - v) / 100.0,
+            (mug - mu) / 90.0,
+            dchi / 180.0,
+            np.abs(dchi) / 180.0,
+        ],
+        axis=-1,
+    )
+    return feats.astype(np.float32)
+
+
+class PolicyObservation(gym.ObservationWrapper):
+    """Replace the env's ``Dict`` observation by :func:`encode_observation`'s features."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(N_FEATURES,), dtype=np.float32)
+
+    def observation(self, observation):
+        return encode_observation(observation)
