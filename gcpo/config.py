@@ -1,0 +1,386 @@
+"""Typed parameter sections, validated once, up front.
+
+Every stage reads its section of ``params.yaml`` through :func:`load_section`, which turns the
+mapping into a frozen dataclass and stops at the first problem with one line naming the key,
+the value and what is allowed (:class:`ParamsError`). Constraints live in each field's metadata
+(``spec(...)``); the field's ``help`` says what it means.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Mapping, TypeVar
+
+import yaml
+
+T = TypeVar("T")
+
+
+class ParamsError(ValueError):
+    """A parameter is unknown, of the wrong type or out of range."""
+
+
+def spec(
+    default: Any = dataclasses.MISSING,
+    help: str = "",
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+    choices: tuple[Any, ...] | None = None,
+    default_factory: Any = dataclasses.MISSING,
+) -> Any:
+    """A dataclass field with a help line and range/choice constraints."""
+    meta = {"help": help, "ge": ge, "gt": gt, "le": le, "lt": lt, "choices": choices}
+    if default_factory is not dataclasses.MISSING:
+        return field(default_factory=default_factory, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def _allowed(meta: Mapping[str, Any]) -> str:
+    parts = []
+    if meta.get("choices") is not None:
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    if meta.get("gt") is not None:
+        parts.append(f"> {meta['gt']}")
+    if meta.get("ge") is not None:
+        parts.append(f">= {meta['ge']}")
+    if meta.get("lt") is not None:
+        parts.append(f"< {meta['lt']}")
+    if meta.get("le") is not None:
+        parts.append(f"<= {meta['le']}")
+    return " and ".join(parts)
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", str(tp)).replace("typing.", "")
+
+
+def _coerce(value: Any, tp: Any, key: str) -> Any:
+    """Check ``value`` against the annotation ``tp``; return it (ints accepted for floats)."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(value, a, key)
+            except ParamsError as e:
+                errors.append(str(e))
+        raise ParamsError(f"{key} = {value!r} has the wrong type; allowed: {' or '.join(_type_name(a) for a in args)}")
+    if origin is Literal:
+        if value not in args:
+            raise ParamsError(f"{key} = {value!r} is not allowed; allowed: one of {', '.join(repr(a) for a in args)}")
+        return value
+    if origin in (list, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ParamsError(f"{key} = {value!r} has the wrong type; allowed: a list")
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            if len(value) != len(args):
+                raise ParamsError(f"{key} = {value!r} must have exactly {len(args)} entries")
+            return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+        inner = args[0] if args else Any
+        out = [_coerce(v, inner, f"{key}[{i}]") for i, v in enumerate(value)]
+        return tuple(out) if origin is tuple else out
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, Mapping):
+            raise ParamsError(f"{key} = {value!r} has the wrong type; allowed: a mapping of {_type_name(tp)} keys")
+        return parse(tp, value, prefix=key)
+    if tp is Any:
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ParamsError(f"{key} = {value!r} has the wrong type; allowed: true or false")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParamsError(f"{key} = {value!r} has the wrong type; allowed: an integer")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParamsError(f"{key} = {value!r} has the wrong type; allowed: a number")
+        if value != value or value in (float("inf"), float("-inf")):
+            raise ParamsError(f"{key} = {value!r} is not allowed; allowed: a finite number")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ParamsError(f"{key} = {value!r} has the wrong type; allowed: a string")
+        return value
+    raise TypeError(f"unsupported parameter type {tp!r} for {key}")  # a programming error
+
+
+def _check_range(value: Any, meta: Mapping[str, Any], key: str) -> None:
+    if value is None:
+        return
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        raise ParamsError(f"{key} = {value!r} is not allowed; allowed: {_allowed(meta)}")
+    vals = value if isinstance(value, (list, tuple)) else [value]
+    for v in vals:
+        if not isinstance(v, (int, float)) or isinstance(v, bool):
+            continue
+        bad = (
+            (meta.get("gt") is not None and not v > meta["gt"])
+            or (meta.get("ge") is not None and not v >= meta["ge"])
+            or (meta.get("lt") is not None and not v < meta["lt"])
+            or (meta.get("le") is not None and not v <= meta["le"])
+        )
+        if bad:
+            raise ParamsError(f"{key} = {value!r} is out of range; allowed: {_allowed(meta)}")
+
+
+def parse(cls: type[T], data: Mapping[str, Any] | None, *, prefix: str = "") -> T:
+    """Build the dataclass ``cls`` from ``data``, validating every key (recursively)."""
+    data = {} if data is None else data
+    if not isinstance(data, Mapping):
+        raise ParamsError(f"{prefix or cls.__name__} must be a mapping, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        k = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
+        raise ParamsError(f"{k} is not a known key; allowed: {', '.join(sorted(fields))}")
+    kwargs = {}
+    for name, f in fields.items():
+        key = f"{prefix}.{name}" if prefix else name
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ParamsError(f"{key} is missing; it is required ({f.metadata.get('help', '')})")
+            continue
+        value = _coerce(data[name], hints[name], key)
+        _check_range(value, f.metadata, key)
+        kwargs[name] = value
+    obj = cls(**kwargs)
+    check = getattr(obj, "validate", None)
+    if callable(check):
+        check(prefix)
+    return obj
+
+
+def to_dict(obj: Any) -> Any:
+    """A dataclass (recursively) as plain dicts/lists, e.g. to write into metrics."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [to_dict(v) for v in obj]
+    return obj
+
+
+def read_params(path: str | Path = "params.yaml") -> dict[str, Any]:
+    """The whole params file as a mapping."""
+    p = Path(path)
+    if not p.exists():
+        raise ParamsError(f"params file {str(p)!r} does not exist")
+    with open(p) as fh:
+        data = yaml.safe_load(fh) or {}
+    if not isinstance(data, dict):
+        raise ParamsError(f"{p} must hold a mapping of sections, got {type(data).__name__}")
+    return data
+
+
+def load_section(cls: type[T], name: str, path: str | Path = "params.yaml", params: Mapping[str, Any] | None = None) -> T:
+    """Parse and validate one section of the params file."""
+    data = read_params(path) if params is None else params
+    if name not in data:
+        raise ParamsError(f"{name} is missing from {path}; it is a required section")
+    return parse(cls, data[name], prefix=name)
+
+
+# ============================================================================ the sections
+GOAL_SPACE_NAMES = ("easy", "medium", "hard")
+SAMPLER_NAMES = ("mega", "rig", "discern", "none", "expert")
+DEMONSTRATOR_NAMES = ("classic", "energy")
+
+
+@dataclass(frozen=True)
+class EnvParams:
+    """``env``: the task every learning stage trains and evaluates on (paper Table 5)."""
+
+    goal_space: str = spec("hard", "desired goal space", choices=GOAL_SPACE_NAMES)
+    reward_type: str = spec("NMR", "Markovian (MR, eq. 4) or non-Markovian (NMR, eq. 5) reward", choices=("MR", "NMR"))
+    delta: float = spec(0.058, "success tolerance on the goal distance", gt=0.0)
+    n_r: int = spec(10, "steps the NMR looks back on", ge=1)
+    max_episode_steps: int = spec(400, "episode cap T_max", ge=1)
+    gamma: float = spec(0.995, "discount of the failure penalty (and of PPO)", gt=0.0, lt=1.0)
+
+    def env_kwargs(self, **override: Any) -> dict[str, Any]:
+        kw = {
+            "goal_space": self.goal_space,
+            "reward_type": self.reward_type,
+            "delta": self.delta,
+            "n_r": self.n_r,
+            "max_episode_steps": self.max_episode_steps,
+            "gamma": self.gamma,
+        }
+        kw.update(override)
+        return kw
+
+
+@dataclass(frozen=True)
+class GridParams:
+    """A regular goal grid: ``[min, max, step]`` per axis (both ends included)."""
+
+    v: tuple[float, float, float] = spec((100.0, 300.0, 20.0), "airspeed [m/s]: min, max, step")
+    mu: tuple[float, float, float] = spec((-80.0, 80.0, 10.0), "flight-path elevation [deg]: min, max, step")
+    chi: tuple[float, float, float] = spec((-170.0, 170.0, 20.0), "flight-path azimuth [deg]: min, max, step")
+
+    def validate(self, prefix: str) -> None:
+        for axis in ("v", "mu", "chi"):
+            lo, hi, step = getattr(self, axis)
+            key = f"{prefix}.{axis}"
+            if step <= 0:
+                raise ParamsError(f"{key} = {[lo, hi, step]} has step {step}; allowed: step > 0")
+            if lo > hi:
+                raise ParamsError(f"{key} = {[lo, hi, step]} has min {lo} > max {hi}; allowed: min <= max")
+
+
+@dataclass(frozen=True)
+class CollectParams:
+    """``collect_demos``: PID demonstrations on a goal grid (paper appendix A.5)."""
+
+    seed: int = spec(0, "seed of the stage", ge=0)
+    demonstrator: str = spec("energy", "which PID demonstrator flies the grid", choices=DEMONSTRATOR_NAMES)
+    goal_space: str = spec("hard", "goal space the grid must lie in", choices=GOAL_SPACE_NAMES)
+    reward_type: str = spec("NMR", "success criterion of a demonstration", choices=("MR", "NMR"))
+    max_episode_steps: int = spec(1200, "episode cap for demonstrations (the reference used 1200)", ge=1)
+    grid: GridParams = spec(default_factory=GridParams, help="the goal grid")
+    mirror: bool = spec(True, "add chi-mirrored trajectories where they succeed and are shorter")
+    n_workers: int = spec(0, "worker processes (0 = every core)", ge=0)
+    chunk_size: int = spec(128, "goals per resumable chunk", ge=1)
+
+    def validate(self, prefix: str) -> None:
+        from gcpo.envs.goals import GOAL_SPACES
+
+        space = GOAL_SPACES[self.goal_space]
+        for i, axis in enumerate(("v", "mu", "chi")):
+            lo, hi, _ = getattr(self.grid, axis)
+            if lo < space.low[i] - 1e-9 or hi > space.high[i] + 1e-9:
+                raise ParamsError(
+                    f"{prefix}.grid.{axis} = {list(getattr(self.grid, axis))} leaves the {self.goal_space} goal space; "
+                    f"allowed: within [{space.low[i]}, {space.high[i]}]"
+                )
+
+
+def grid_axis(lo: float, hi: float, step: float) -> "list[float]":
+    """The points ``lo, lo + step, ...`` up to ``hi`` (included when on the grid)."""
+    n = int(round((hi - lo) / step + 1e-9)) if hi > lo else 0
+    pts = [lo + i * step for i in range(n + 1)]
+    return [p for p in pts if p <= hi + 1e-9]
+
+
+def make_grid(grid: GridParams) -> "Any":
+    """All goals of the grid, shape ``(n, 3)``, ordered v-major, then mu, then chi."""
+    import numpy as np
+
+    axes = [grid_axis(*getattr(grid, a)) for a in ("v", "mu", "chi")]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return np.stack([m.ravel() for m in mesh], axis=-1).astype(np.float64)
+
+
+@dataclass(frozen=True)
+class RefineParams:
+    """``refine_demos``: IRPO-style refinement D^0 -> D^1 -> ... -> D^K."""
+
+    seed: int = spec(0, "seed of the stage", ge=0)
+    iterations: int = spec(1, "number of refinement iterations K (0 = keep D^0)", ge=0)
+    bc_epochs: int = spec(30, "BC epochs per iteration", ge=1)
+    bc_batch_size: int = spec(2048, "BC minibatch size", ge=1)
+    warmup_steps: int = spec(100_000, "value warm-up budget per iteration [env steps]", ge=0)
+    ppo_steps: int = spec(1_000_000, "KL-PPO budget per iteration [env steps]", ge=0)
+    n_workers: int = spec(0, "rollout worker processes (0 = every core)", ge=0)
+    chunk_size: int = spec(128, "goals per resumable rollout chunk", ge=1)
+
+
+@dataclass(frozen=True)
+class BCParams:
+    """``pretrain_bc``: behavioural cloning with imitation's BC (paper Table 6a)."""
+
+    seed: int = spec(0, "seed of the stage", ge=0)
+    demos: int = spec(0, "which demonstration set D^k to train on (0 = the PID's)", ge=0)
+    fraction: float = spec(1.0, "fraction of the demonstrations used (10/50/100 % ablation)", gt=0.0, le=1.0)
+    batch_size: int = spec(2048, "minibatch size", ge=1)
+    epochs: int = spec(40, "training epochs", ge=1)
+    lr: float = spec(1e-3, "Adam learning rate", gt=0.0)
+    ent_weight: float = spec(1e-2, "entropy bonus weight", ge=0.0)
+    l2_weight: float = spec(0.0, "L2 weight-decay weight", ge=0.0)
+    val_fraction: float = spec(0.1, "fraction of trajectories held out for validation", ge=0.0, lt=1.0)
+    eval_goals: int = spec(200, "goals of the quick success evaluation of the BC policy", ge=0)
+
+
+@dataclass(frozen=True)
+class WarmupParams:
+    """``warmup_value``: train the value net with the policy frozen (paper appendix C)."""
+
+    seed: int = spec(0, "seed of the stage", ge=0)
+    max_steps: int = spec(200_000, "step budget [env steps]", ge=0)
+    lr: float = spec(1e-3, "value learning rate", gt=0.0)
+    patience: int = spec(3, "rounds without explained-variance gain before stopping", ge=1)
+    min_delta: float = spec(0.005, "explained-variance gain that counts as progress", ge=0.0)
+    n_envs: int = spec(16, "parallel envs in one DummyVecEnv", ge=1)
+    n_steps: int = spec(256, "rollout steps per env and round", ge=1)
+    batch_size: int = spec(1024, "minibatch size", ge=1)
+    n_epochs: int = spec(5, "epochs per round", ge=1)
+    log_std: float = spec(-1.6, "policy log-std for online learning (BC leaves a tiny one)", ge=-5.0, le=1.0)
+    reward_scale: float = spec(0.01, "reward multiplier seen by the learner", gt=0.0)
+
+
+@dataclass(frozen=True)
+class PPOParams:
+    """KL-regularised PPO (paper eq. 3, Table 6b; budgets sized for 2 CPU cores)."""
+
+    total_steps: int = spec(2_000_000, "training budget [env steps]", ge=1)
+    n_envs: int = spec(16, "parallel envs in one DummyVecEnv", ge=1)
+    n_steps: int = spec(256, "rollout steps per env per update", ge=1)
+    batch_size: int = spec(1024, "minibatch size", ge=1)
+    n_epochs: int = spec(5, "epochs per update", ge=1)
+    lr: float = spec(3e-4, "Adam learning rate", gt=0.0)
+    gamma: float = spec(0.995, "discount", gt=0.0, lt=1.0)
+    gae_lambda: float = spec(0.95, "GAE lambda", ge=0.0, le=1.0)
+    clip_range: float = spec(0.2, "PPO clip range", gt=0.0)
+    ent_coef: float = spec(0.0, "entropy coefficient", ge=0.0)
+    vf_coef: float = spec(0.5, "value-loss coefficient", ge=0.0)
+    max_grad_norm: float = spec(0.5, "gradient clipping norm", gt=0.0)
+    kl_coef: float = spec(1e-3, "lambda: weight of KL(pi_0 || pi) in the loss", ge=0.0, le=1.0)
+    log_std: float = spec(-1.6, "initial policy log-std (also the reference's)", ge=-5.0, le=1.0)
+    reward_scale: float = spec(0.01, "reward multiplier seen by the learner", gt=0.0)
+
+
+@dataclass(frozen=True)
+class CurriculumParams:
+    """Online self-curriculum (paper Algorithm 1, appendix B)."""
+
+    sampler: str = spec("mega", "behavioural-goal transform f", choices=SAMPLER_NAMES)
+    n_eval_goals: int = spec(32, "N: goals per online evaluation, uniform on the desired space", ge=1)
+    eval_freq: int = spec(100_000, "env steps between online evaluations", ge=1)
+    kappa: float = spec(0.9, "weight decay of historically achieved goals per evaluation", gt=0.0, le=1.0)
+    n_components: int = spec(3, "Gaussian-mixture components", ge=1)
+    min_goals: int = spec(10, "achieved goals needed before the mixture is fitted", ge=1)
+    n_candidates: int = spec(20, "M: MEGA's generate-and-test candidates", ge=1)
+    reg_covar: float = spec(1e-3, "covariance regularisation (normalised goal space)", gt=0.0)
+
+
+@dataclass(frozen=True)
+class TrainParams:
+    """``train_gcpo``: KL-PPO with the self-curriculum from the warmed-up policy."""
+
+    seed: int = spec(0, "seed of the stage", ge=0)
+    ppo: PPOParams = spec(default_factory=PPOParams, help="KL-regularised PPO")
+    curriculum: CurriculumParams = spec(default_factory=CurriculumParams, help="self-curriculum")
+
+
+@dataclass(frozen=True)
+class EvaluateParams:
+    """``evaluate``: every policy on one fixed, seeded set of goals."""
+
+    seed: int = spec(12345, "seed of the evaluation goals", ge=0)
+    n_goals: int = spec(1000, "goals drawn uniformly from the desired space", ge=1)
+    n_envs: int = spec(16, "envs stepped in one batch", ge=1)
