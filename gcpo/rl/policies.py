@@ -1,0 +1,150 @@
+"""The policy architecture, vectorised training envs and reward scaling shared by BC and PPO.
+
+BC (:mod:`gcpo.rl.bc`) and PPO (:mod:`gcpo.rl.kl_ppo`) build the *same* SB3
+``ActorCriticPolicy`` from :func:`make_policy_kwargs`, so a behaviour-cloned policy's
+``state_dict`` loads into PPO's policy with ``strict=True``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
+
+from gcpo.envs.encoding import PolicyObservation
+from gcpo.envs.vvc_env import VelocityVectorControlEnv
+
+GoalSource = Callable[[np.random.Generator], "np.ndarray | None"]
+
+POLICY_NET_ARCH: dict[str, list[int]] = {"pi": [128, 128], "vf": [128, 128]}
+"""separate actor and critic MLPs, 128 x 128 each (paper: 128x128 Tanh MLP)"""
+
+
+def make_policy_kwargs(*, log_std_init: float = 0.0) -> dict[str, Any]:
+    """``policy_kwargs`` for SB3's ``ActorCriticPolicy``: separate 128x128 Tanh actor and critic.
+
+    Pass the result as ``PPO(..., policy_kwargs=make_policy_kwargs())`` or
+    ``ActorCriticPolicy(obs_space, act_space, lr_schedule, **make_policy_kwargs())``.
+    (``use_sde`` is not part of it: PPO passes its own ``use_sde`` to the policy.)
+    """
+    return {
+        "net_arch": {k: list(v) for k, v in POLICY_NET_ARCH.items()},
+        "activation_fn": th.nn.Tanh,
+        "log_std_init": float(log_std_init),
+    }
+
+
+def set_log_std(policy: ActorCriticPolicy, value: float) -> None:
+    """Set every entry of the policy's ``log_std`` parameter to ``value`` (in place, no grad).
+
+    For a diagonal Gaussian this sets the action std to ``exp(value)`` on every action dim
+    (REFERENCE 6: BC leaves std ~0.03; ``-1.6`` gives std 0.2). With gSDE (``use_sde=True``)
+    ``log_std`` holds the log-std of the exploration *weights* (shape ``(latent, act_dim)``), so
+    the resulting action std also depends on the latent features.
+    """
+    if not hasattr(policy, "log_std") or not isinstance(policy.log_std, th.Tensor):
+        raise TypeError(f"{type(policy).__name__} has no log_std parameter")
+    if not np.isfinite(value):
+        raise ValueError(f"log_std value must be finite, got {value!r}")
+    with th.no_grad():
+        policy.log_std.fill_(float(value))
+
+
+class ScaleReward(VecEnvWrapper):
+    """Multiply every reward by ``scale`` (REFERENCE 6: -1 per step is too large for the value net;
+    ``0.01`` made the value warm-up work). Episode statistics of an inner ``Monitor`` stay unscaled.
+    """
+
+    def __init__(self, venv: VecEnv, *, scale: float) -> None:
+        if not (np.isfinite(scale) and scale > 0):
+            raise ValueError(f"reward scale must be a finite number > 0, got {scale!r}")
+        super().__init__(venv)
+        self.scale = float(scale)
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        return obs, rewards * self.scale, dones, infos
+
+
+def make_env(env_kwargs: Mapping[str, Any]) -> Monitor:
+    """One training env: ``Monitor(PolicyObservation(VelocityVectorControlEnv(**env_kwargs)))``."""
+    return Monitor(PolicyObservation(VelocityVectorControlEnv(**dict(env_kwargs))))
+
+
+def base_vec_env(venv: VecEnv) -> VecEnv:
+    """The innermost VecEnv below any ``VecEnvWrapper`` (``ScaleReward``, ``VecNormalize``...)."""
+    while isinstance(venv, VecEnvWrapper):
+        venv = venv.venv
+    return venv
+
+
+def vvc_envs(venv: VecEnv) -> list[VelocityVectorControlEnv]:
+    """The :class:`VelocityVectorControlEnv` objects inside an in-process (``DummyVecEnv``) vec env.
+
+    Works through VecEnv wrappers and gymnasium wrappers; raises ``TypeError`` for a vec env whose
+    envs live in other processes (``SubprocVecEnv``), where a goal source cannot be shared.
+    """
+    base = base_vec_env(venv)
+    if not isinstance(base, DummyVecEnv):
+        raise TypeError(
+            f"the training envs must live in this process (DummyVecEnv), got {type(base).__name__}; "
+            "a curriculum's goal source cannot reach envs in subprocesses"
+        )
+    envs = [e.unwrapped for e in base.envs]
+    bad = [type(e).__name__ for e in envs if not isinstance(e, VelocityVectorControlEnv)]
+    if bad:
+        raise TypeError(f"expected VelocityVectorControlEnv inside the vec env, found {bad}")
+    return envs  # type: ignore[return-value]
+
+
+def set_goal_sources(venv: VecEnv, source: GoalSource | Sequence[GoalSource | None] | None) -> None:
+    """Install a goal source (one for all envs, or one per env) in every env of ``venv``.
+
+    Each later episode of env ``i`` (auto-reset included) draws its goal from ``source(rng)``;
+    ``None`` restores uniform goals. See :meth:`VelocityVectorControlEnv.set_goal_source`.
+    """
+    envs = vvc_envs(venv)
+    if source is None or callable(source):
+        sources = [source] * len(envs)
+    else:
+        sources = list(source)
+        if len(sources) != len(envs):
+            raise ValueError(f"got {len(sources)} goal sources for {len(envs)} envs")
+    for env, src in zip(envs, sources):
+        env.set_goal_source(src)
+
+
+def make_vec_env(
+    *,
+    env_kwargs: Mapping[str, Any],
+    n_envs: int,
+    seed: int,
+    goal_source: GoalSource | None = None,
+    reward_scale: float = 1.0,
+) -> VecEnv:
+    """``n_envs`` training envs in one process.
+
+    Each env is ``Monitor(PolicyObservation(VelocityVectorControlEnv(**env_kwargs)))`` inside a
+    ``DummyVecEnv`` (REFERENCE 5: faster than ``SubprocVecEnv`` here); env ``i`` is seeded with
+    ``seed + i`` at its first reset. ``goal_source`` (optional) is installed in every env. With
+    ``reward_scale != 1`` the ``DummyVecEnv`` is wrapped in :class:`ScaleReward` (the returned
+    object is then a ``ScaleReward``; :func:`base_vec_env` gives the ``DummyVecEnv``).
+    """
+    if not (isinstance(n_envs, (int, np.integer)) and n_envs >= 1):
+        raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
+    kwargs = dict(env_kwargs)
+    venv: VecEnv = DummyVecEnv([lambda kw=kwargs: make_env(kw) for _ in range(int(n_envs))])
+    venv.seed(int(seed))
+    if goal_source is not None:
+        set_goal_sources(venv, goal_source)
+    if reward_scale != 1.0:
+        venv = ScaleReward(venv, scale=reward_scale)
+    return venv

@@ -1,0 +1,92 @@
+# gcpo pipeline parameters. Every section is validated up front (gcpo/config.py documents each
+# key); `dvc exp run -S section.key=value` changes one and re-runs only the stages that read it.
+
+env:                      # the task that learning stages train and evaluate on (paper Table 5)
+  goal_space: hard        # easy | medium | hard
+  reward_type: NMR        # MR (eq. 4) | NMR (eq. 5)
+  delta: 0.058            # success tolerance on the goal distance
+  n_r: 10                 # NMR look-back
+  max_episode_steps: 400  # T_max
+  gamma: 0.995
+
+collect_demos:            # PID demonstrations D^0 on a goal grid (paper appendix A.5)
+  seed: 0
+  demonstrator: energy    # classic | energy
+  goal_space: hard
+  reward_type: NMR
+  max_episode_steps: 1200
+  grid:                   # [min, max, step]; the paper's: v 100..300/10, mu -85..85/5, chi -170..170/5
+    v: [100, 300, 20]
+    mu: [-80, 80, 10]
+    chi: [-170, 170, 20]
+  mirror: true
+  n_workers: 0            # 0 = every core
+  chunk_size: 128
+
+refine_demos:             # IRPO: D^0 -> D^1 -> ... -> D^K
+  seed: 0
+  iterations: 1
+  bc_epochs: 30
+  bc_batch_size: 2048
+  warmup_steps: 100000
+  ppo_steps: 1000000
+  n_workers: 0
+  chunk_size: 128
+
+pretrain_bc:              # imitation's BC (paper Table 6a)
+  seed: 0
+  demos: 0                # which D^k (0 = the PID's)
+  fraction: 1.0           # 0.1 / 0.5 / 1.0 ablation
+  batch_size: 2048
+  epochs: 40
+  lr: 0.001
+  ent_weight: 0.01
+  l2_weight: 0.0
+  val_fraction: 0.1
+  eval_goals: 200
+
+warmup_value:             # value net on online rollouts, policy frozen (appendix C)
+  seed: 0
+  max_steps: 200000
+  lr: 0.001
+  patience: 3
+  min_delta: 0.005
+  n_envs: 16
+  n_steps: 256
+  batch_size: 1024
+  n_epochs: 5
+  log_std: -1.6
+  reward_scale: 0.01
+
+train_gcpo:               # KL-regularised PPO + online self-curriculum (Algorithm 1)
+  seed: 0
+  ppo:
+    total_steps: 2000000
+    n_envs: 16
+    n_steps: 256
+    batch_size: 1024
+    n_epochs: 5
+    lr: 0.0003
+    gamma: 0.995
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    vf_coef: 0.5
+    max_grad_norm: 0.5
+    kl_coef: 0.001
+    log_std: -1.6
+    reward_scale: 0.01
+  curriculum:
+    sampler: mega         # mega | rig | discern | none | expert
+    n_eval_goals: 32      # N
+    eval_freq: 100000
+    kappa: 0.9
+    n_components: 3
+    min_goals: 10
+    n_candidates: 20      # M
+    reg_covar: 0.001
+
+evaluate:
+  seed: 12345
+  n_goals: 1000
+  n_envs: 16

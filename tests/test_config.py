@@ -1,0 +1,85 @@
+"""Every params section is validated once, with one line naming key, value and what is allowed."""
+
+import pytest
+
+from gcpo.config import (
+    BCParams,
+    CollectParams,
+    EnvParams,
+    EvaluateParams,
+    ParamsError,
+    RefineParams,
+    TrainParams,
+    WarmupParams,
+    load_section,
+    make_grid,
+    parse,
+    read_params,
+)
+
+SECTIONS = [
+    (EnvParams, "env"),
+    (CollectParams, "collect_demos"),
+    (RefineParams, "refine_demos"),
+    (BCParams, "pretrain_bc"),
+    (WarmupParams, "warmup_value"),
+    (TrainParams, "train_gcpo"),
+    (EvaluateParams, "evaluate"),
+]
+
+
+@pytest.mark.parametrize("cls, name", SECTIONS)
+def test_shipped_params_validate(cls, name):
+    obj = load_section(cls, name, "params.yaml")
+    assert isinstance(obj, cls)
+
+
+def test_shipped_params_have_no_extra_sections():
+    known = {name for _, name in SECTIONS}
+    extra = set(read_params("params.yaml")) - known
+    assert extra <= {"baselines", "report", "seeds"}, extra
+
+
+@pytest.mark.parametrize(
+    "cls, data, message",
+    [
+        (TrainParams, {"curriculum": {"kappa": 1.5}}, "train_gcpo.curriculum.kappa = 1.5 is out of range; allowed: > 0.0 and <= 1.0"),
+        (TrainParams, {"curriculum": {"kappa": 0.0}}, "train_gcpo.curriculum.kappa = 0.0 is out of range"),
+        (TrainParams, {"curriculum": {"n_eval_goals": 0}}, "train_gcpo.curriculum.n_eval_goals = 0 is out of range; allowed: >= 1"),
+        (TrainParams, {"curriculum": {"sampler": "her"}}, "train_gcpo.curriculum.sampler = 'her' is not allowed; allowed: one of 'mega'"),
+        (TrainParams, {"ppo": {"n_envs": "many"}}, "train_gcpo.ppo.n_envs = 'many' has the wrong type; allowed: an integer"),
+        (TrainParams, {"ppo": {"lr": True}}, "train_gcpo.ppo.lr = True has the wrong type"),
+        (TrainParams, {"ppo": {"lrate": 0.1}}, "train_gcpo.ppo.lrate is not a known key; allowed:"),
+        (TrainParams, {"curriculum": 3}, "train_gcpo.curriculum = 3 has the wrong type"),
+        (BCParams, {"fraction": 0.0}, "pretrain_bc.fraction = 0.0 is out of range"),
+        (EnvParams, {"delta": -0.1}, "env.delta = -0.1 is out of range; allowed: > 0.0"),
+        (EnvParams, {"n_r": 0}, "env.n_r = 0 is out of range; allowed: >= 1"),
+        (EnvParams, {"reward_type": "XR"}, "env.reward_type = 'XR' is not allowed"),
+        (CollectParams, {"grid": {"v": [300, 100, 10]}}, "collect_demos.grid.v = [300.0, 100.0, 10.0] has min 300.0 > max 100.0"),
+        (CollectParams, {"grid": {"mu": [-10, 10, 0]}}, "collect_demos.grid.mu = [-10.0, 10.0, 0.0] has step 0.0; allowed: step > 0"),
+        (CollectParams, {"grid": {"mu": [-10, 10]}}, "collect_demos.grid.mu = [-10, 10] must have exactly 3 entries"),
+        (CollectParams, {"goal_space": "easy"}, "collect_demos.grid.v = [100.0, 300.0, 20.0] leaves the easy goal space"),
+        (CollectParams, {"demonstrator": "lqr"}, "collect_demos.demonstrator = 'lqr' is not allowed; allowed: one of 'classic', 'energy'"),
+    ],
+)
+def test_bad_params_give_one_clear_line(cls, data, message):
+    name = {TrainParams: "train_gcpo", BCParams: "pretrain_bc", EnvParams: "env", CollectParams: "collect_demos"}[cls]
+    with pytest.raises(ParamsError) as e:
+        parse(cls, data, prefix=name)
+    assert message in str(e.value)
+    assert "\n" not in str(e.value)
+
+
+def test_grid_size_of_paper():
+    from gcpo.config import GridParams
+
+    assert len(make_grid(GridParams(v=(100, 300, 10), mu=(-85, 85, 5), chi=(-170, 170, 5)))) == 50715
+
+
+def test_missing_section_and_file(tmp_path):
+    p = tmp_path / "params.yaml"
+    p.write_text("env: {}\n")
+    with pytest.raises(ParamsError, match="train_gcpo is missing"):
+        load_section(TrainParams, "train_gcpo", p)
+    with pytest.raises(ParamsError, match="does not exist"):
+        load_section(TrainParams, "train_gcpo", tmp_path / "nope.yaml")
