@@ -1,0 +1,217 @@
+"""SAC + HER + MEGA: the off-policy goal-conditioned baseline of the paper's Table 2.
+
+SB3's ``SAC`` with its ``HerReplayBuffer`` (``future`` relabelling) learns on the *Markovian*
+reward, which is the only one HER can relabel (the env's ``compute_reward``); each episode's
+behavioural goal is chosen by MEGA from the achieved goals in the replay buffer (a Gaussian
+mixture refitted every ``refit_every`` steps, the lowest-density of ``n_candidates`` draws).
+Scored afterwards like every method, under NMR success too.
+
+HER needs the goal-free part of the observation apart from the goals, so the policy sees
+:class:`GoalDictNormalizer`'s dict: the state features of :func:`gcpo.envs.encode_observation`
+(indices 0-10, no goal terms) and the goals scaled to O(1); ``compute_reward`` undoes the scaling
+and calls the env's Markovian reward.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
+
+from gcpo.curriculum import GoalBuffer, MegaSampler
+from gcpo.envs import VelocityVectorControlEnv, encode_observation
+
+GOAL_CENTER = np.array([200.0, 0.0, 0.0])
+"""centre of the goal scaling (v [m/s], mu [deg], chi [deg])"""
+GOAL_SCALE = np.array([100.0, 90.0, 180.0])
+"""half-width of the goal scaling"""
+N_STATE_FEATURES = 11
+"""the goal-free leading features of encode_observation"""
+
+
+def scale_goal(g: np.ndarray) -> np.ndarray:
+    return ((np.asarray(g, dtype=np.float64) - GOAL_CENTER) / GOAL_SCALE).astype(np.float32)
+
+
+def unscale_goal(u: np.ndarray) -> np.ndarray:
+    return np.asarray(u, dtype=np.float64) * GOAL_SCALE + GOAL_CENTER
+
+
+def normalize_goal_obs(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The (batched) env observation as the SAC policy sees it."""
+    feats = encode_observation(obs)[..., :N_STATE_FEATURES]
+    return {
+        "observation": feats,
+        "achieved_goal": scale_goal(obs["achieved_goal"]),
+        "desired_goal": scale_goal(obs["desired_goal"]),
+    }
+
+
+class GoalDictNormalizer(gym.ObservationWrapper):
+    """Goal-free state features plus scaled goals, with a matching ``compute_reward``."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        box = lambda n: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)  # noqa: E731
+        self.observation_space = spaces.Dict(
+            {"observation": box(N_STATE_FEATURES), "achieved_goal": box(3), "desired_goal": box(3)}
+        )
+
+    def observation(self, observation):
+        return normalize_goal_obs(observation)
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        return self.env.unwrapped.compute_reward(unscale_goal(achieved_goal), unscale_goal(desired_goal), info)
+
+
+class MegaGoalCallback(BaseCallback):
+    """Choose each new episode's behavioural goal by MEGA over the replay buffer's achieved goals."""
+
+    def __init__(
+        self,
+        *,
+        low: np.ndarray,
+        high: np.ndarray,
+        rng: np.random.Generator,
+        refit_every: int = 5000,
+        n_fit: int = 2000,
+        n_components: int = 3,
+        n_candidates: int = 20,
+        min_goals: int = 100,
+        reg_covar: float = 1e-3,
+    ) -> None:
+        super().__init__(verbose=0)
+        self.rng = rng
+        self.refit_every = refit_every
+        self.n_fit = n_fit
+        self.sampler = MegaSampler(
+            low=low, high=high, rng=rng, n_components=n_components, min_goals=min_goals,
+            n_candidates=n_candidates, reg_covar=reg_covar,
+        )
+        self._queue: list[np.ndarray] = []
+        self._last_fit = -(10**9)
+        self.n_refits = 0
+
+    def _next_goal(self, _rng: np.random.Generator) -> np.ndarray:
+        if not self._queue:
+            self._queue = list(self.sampler.sample(64))
+        return self._queue.pop()
+
+    def _on_training_start(self) -> None:
+        for env in self.training_env.get_attr("unwrapped"):
+            env.set_goal_source(self._next_goal)
+
+    def _refit(self) -> None:
+        rb = self.model.replay_buffer
+        n = rb.buffer_size if rb.full else rb.pos
+        if n == 0:
+            return
+        idx = self.rng.integers(0, n, size=min(self.n_fit, n))
+        ag = rb.next_observations["achieved_goal"][idx, 0]
+        buf = GoalBuffer()
+        buf.add(np.clip(unscale_goal(ag), self.sampler.low, self.sampler.high))
+        self.sampler.update(buf)
+        self._queue.clear()
+        self.n_refits += 1
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps - self._last_fit >= self.refit_every:
+            self._last_fit = self.num_timesteps
+            self._refit()
+        return True
+
+
+def make_sac_env(env_kwargs: dict[str, Any], n_envs: int, seed: int) -> DummyVecEnv:
+    """Markovian-reward envs for HER (the reward type is forced to MR)."""
+    kw = dict(env_kwargs, reward_type="MR")
+
+    def make(i: int):
+        def _f():
+            env = GoalDictNormalizer(Monitor(VelocityVectorControlEnv(**kw)))
+            env.reset(seed=seed + i)
+            return env
+
+        return _f
+
+    venv = DummyVecEnv([make(i) for i in range(n_envs)])
+    venv.seed(seed)
+    return venv
+
+
+def train_sac_her_mega(
+    *,
+    env_kwargs: dict[str, Any],
+    total_steps: int,
+    seed: int,
+    n_envs: int = 4,
+    learning_starts: int = 2000,
+    batch_size: int = 512,
+    buffer_size: int = 1_000_000,
+    gradient_steps: int = 1,
+    train_freq: int = 4,
+    lr: float = 3e-4,
+    gamma: float = 0.995,
+    n_sampled_goal: int = 4,
+    mega: dict[str, Any] | None = None,
+    callback: BaseCallback | None = None,
+) -> SAC:
+    """Train SAC + HER (future, k=n_sampled_goal) with MEGA behavioural goals."""
+    import torch
+
+    torch.set_num_threads(1)
+    venv = make_sac_env(env_kwargs, n_envs, seed)
+    space = VelocityVectorControlEnv(**dict(env_kwargs, reward_type="MR"), simulator=_NoSim()).goal_space
+    model = SAC(
+        policy="MultiInputPolicy",
+        env=venv,
+        learning_rate=lr,
+        buffer_size=buffer_size,
+        learning_starts=learning_starts,
+        batch_size=batch_size,
+        gamma=gamma,
+        train_freq=train_freq,
+        gradient_steps=gradient_steps,
+        replay_buffer_class=HerReplayBuffer,
+        replay_buffer_kwargs={"n_sampled_goal": n_sampled_goal, "goal_selection_strategy": "future"},
+        policy_kwargs={"net_arch": [128, 128], "activation_fn": torch.nn.Tanh},
+        seed=seed,
+        verbose=0,
+        device="cpu",
+    )
+    mega_cb = MegaGoalCallback(
+        low=space.low_array, high=space.high_array, rng=np.random.default_rng(seed), **(mega or {})
+    )
+    cbs: list[BaseCallback] = [mega_cb] + ([callback] if callback is not None else [])
+    model.learn(total_timesteps=total_steps, callback=cbs, progress_bar=False)
+    model.mega_callback = mega_cb  # type: ignore[attr-defined]
+    return model
+
+
+class SACHERPolicy:
+    """Act with a trained SAC on raw (batched) env observations, deterministically."""
+
+    def __init__(self, model: SAC) -> None:
+        self.model = model
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        act, _ = self.model.predict(normalize_goal_obs(obs), deterministic=True)
+        return act
+
+
+class _NoSim:
+    """Stands in for JSBSim where only the env's goal space is read (never stepped)."""
+
+    trim_action = np.zeros(4)
+
+    def reset(self) -> np.ndarray:  # pragma: no cover
+        raise RuntimeError("not a simulator")
+
+    def step(self, action: np.ndarray) -> np.ndarray:  # pragma: no cover
+        raise RuntimeError("not a simulator")
