@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import tempfile
+import warnings
 from typing import Any, Callable
 
 import gymnasium as gym
@@ -64,8 +65,8 @@ def _batched_nll(policy: ActorCriticPolicy, obs: np.ndarray, acts: np.ndarray, *
     n = len(obs)
     with th.no_grad():
         for i in range(0, n, batch_size):
-            o = th.as_tensor(obs[i : i + batch_size], device=policy.device, dtype=th.float32)
-            a = th.as_tensor(acts[i : i + batch_size], device=policy.device, dtype=th.float32)
+            o = th.tensor(obs[i : i + batch_size], device=policy.device, dtype=th.float32)
+            a = th.tensor(acts[i : i + batch_size], device=policy.device, dtype=th.float32)
             _, log_prob, _ = policy.evaluate_actions(o, a)
             total += float(-log_prob.sum())
     return total / max(n, 1)
@@ -81,8 +82,8 @@ class _RecordingLoss:
 
     def __call__(self, policy, obs, acts) -> imitation_bc.BCTrainingMetrics:
         metrics = self.inner(policy, obs, acts)
-        self.losses.append(float(metrics.loss))
-        self.neglogps.append(float(metrics.neglogp))
+        self.losses.append(metrics.loss.item())
+        self.neglogps.append(metrics.neglogp.item())
         return metrics
 
     def pop_epoch(self) -> tuple[float, float]:
@@ -204,7 +205,10 @@ def train_bc(
         if on_epoch_end is not None:
             on_epoch_end(row)
 
-    trainer.train(n_epochs=int(epochs), on_epoch_end=_end_of_epoch, progress_bar=False, log_interval=10**9)
+    with warnings.catch_warnings():
+        # imitation logs float(loss) of a grad-carrying tensor on its first batch
+        warnings.filterwarnings("ignore", message="Converting a tensor with requires_grad", category=UserWarning)
+        trainer.train(n_epochs=int(epochs), on_epoch_end=_end_of_epoch, progress_bar=False, log_interval=10**9)
     policy = trainer.policy
     if best["state"] is not None:
         policy.load_state_dict(best["state"], strict=True)

@@ -1,0 +1,332 @@
+"""PPO with a KL penalty towards a frozen pre-trained (behaviour-cloned) policy (GCPO step 4).
+
+Where the KL enters
+-------------------
+The paper writes the regulariser into the objective as ``-lambda * log(pi_theta / pi_theta0)``
+(i.e. into the return); its reference code instead adds ``lambda * KL(pi_theta0 || pi_theta)`` to
+the PPO *loss* of every minibatch. This class does the latter (REFERENCE 3.4): per minibatch
+
+    loss = L_clip + ent_coef * L_ent + vf_coef * L_vf + kl_coef * mean_batch( sum_dims KL(pi_ref || pi_theta) )
+
+with the analytic KL of two diagonal Gaussians (``torch.distributions.kl_divergence`` of the two
+policies' ``Normal`` distributions at the minibatch's observations; also valid for gSDE, whose
+action distribution is a state-dependent diagonal Gaussian). Rewards are left untouched.
+
+With ``kl_coef == 0`` the KL is only computed for logging (under ``no_grad``) and the update is
+*bit-identical* to SB3's ``PPO.train`` for the same seed (tested).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Optional, Tuple, Type, Union
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import PPO
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.distributions import Distribution
+from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.common.utils import explained_variance
+from torch.nn import functional as F
+
+def gaussian_kl(reference: Distribution, current: Distribution) -> th.Tensor:
+    """``KL(reference || current)`` per sample, summed over action dims (analytic, diagonal Gaussians)."""
+    kl = th.distributions.kl_divergence(reference.distribution, current.distribution)
+    return kl.sum(dim=-1) if kl.dim() > 1 else kl
+
+
+def frozen_copy(policy: BasePolicy, *, device: th.device | str | None = None) -> BasePolicy:
+    """A copy of ``policy`` in eval mode with every parameter's ``requires_grad`` off.
+
+    Rebuilt from the policy's constructor parameters and loaded with its ``state_dict``
+    (``copy.deepcopy`` fails on gSDE policies, whose noise tensors are not graph leaves). The
+    construction runs inside ``torch.random.fork_rng``, so it consumes no global random numbers.
+    """
+    with th.random.fork_rng(devices=[]):
+        ref = type(policy)(**policy._get_constructor_parameters())
+    ref.load_state_dict(policy.state_dict(), strict=True)
+    ref = ref.to(device if device is not None else policy.device)
+    ref.set_training_mode(False)
+    for p in ref.parameters():
+        p.requires_grad_(False)
+    return ref
+
+
+def evaluate_actions_with_distribution(
+    policy: ActorCriticPolicy, obs: th.Tensor, actions: th.Tensor
+) -> Tuple[th.Tensor, th.Tensor, Optional[th.Tensor], Distribution]:
+    """SB3 2.2's ``ActorCriticPolicy.evaluate_actions``, op for op, also returning the distribution.
+
+    The same operations in the same order as SB3's method, so values, log-probs and entropies are
+    bit-identical to it (what the ``kl_coef = 0`` equivalence test checks).
+    """
+    features = policy.extract_features(obs)
+    if policy.share_features_extractor:
+        latent_pi, latent_vf = policy.mlp_extractor(features)
+    else:
+        pi_features, vf_features = features
+        latent_pi = policy.mlp_extractor.forward_actor(pi_features)
+        latent_vf = policy.mlp_extractor.forward_critic(vf_features)
+    distribution = policy._get_action_dist_from_latent(latent_pi)
+    log_prob = distribution.log_prob(actions)
+    values = policy.value_net(latent_vf)
+    entropy = distribution.entropy()
+    return values, log_prob, entropy, distribution
+
+
+class KLRegularizedPPO(PPO):
+    """SB3 PPO plus ``kl_coef * KL(pi_ref || pi_theta)`` in every minibatch's loss.
+
+    The reference ``pi_ref`` is a frozen deep copy of a policy, set with
+    :meth:`set_reference_policy` (typically the behaviour-cloned policy, after
+    :meth:`load_pretrained`). Until one is set, the reference is a frozen copy of the policy as
+    it was built (so a fresh model starts at KL 0). It is saved and loaded with the model.
+
+    Extra arguments (all others are SB3 ``PPO``'s, same defaults):
+        kl_coef: the KL weight ``lambda`` (paper: 1e-3), >= 0.
+
+    Extra logs: ``train/kl_ref`` (mean KL over all minibatches of the update, in nats per
+    sample), ``train/kl_coef`` and ``train/kl_loss`` (``kl_coef * kl_ref``).
+    """
+
+    reference_policy: ActorCriticPolicy
+
+    def __init__(
+        self,
+        policy: Union[str, Type[ActorCriticPolicy]],
+        env: Union[GymEnv, str],
+        *,
+        kl_coef: float = 1e-3,
+        learning_rate: Union[float, Schedule] = 3e-4,
+        n_steps: int = 2048,
+        batch_size: int = 64,
+        n_epochs: int = 10,
+        gamma: float = 0.99,
+        gae_lambda: float = 0.95,
+        clip_range: Union[float, Schedule] = 0.2,
+        clip_range_vf: Union[None, float, Schedule] = None,
+        normalize_advantage: bool = True,
+        ent_coef: float = 0.0,
+        vf_coef: float = 0.5,
+        max_grad_norm: float = 0.5,
+        use_sde: bool = False,
+        sde_sample_freq: int = -1,
+        rollout_buffer_class: Optional[Type[RolloutBuffer]] = None,
+        rollout_buffer_kwargs: Optional[Dict[str, Any]] = None,
+        target_kl: Optional[float] = None,
+        stats_window_size: int = 100,
+        tensorboard_log: Optional[str] = None,
+        policy_kwargs: Optional[Dict[str, Any]] = None,
+        verbose: int = 0,
+        seed: Optional[int] = None,
+        device: Union[th.device, str] = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        if not (np.isfinite(kl_coef) and kl_coef >= 0):
+            raise ValueError(f"kl_coef must be a finite number >= 0, got {kl_coef!r}")
+        self.kl_coef = float(kl_coef)
+        super().__init__(
+            policy=policy,
+            env=env,
+            learning_rate=learning_rate,
+            n_steps=n_steps,
+            batch_size=batch_size,
+            n_epochs=n_epochs,
+            gamma=gamma,
+            gae_lambda=gae_lambda,
+            clip_range=clip_range,
+            clip_range_vf=clip_range_vf,
+            normalize_advantage=normalize_advantage,
+            ent_coef=ent_coef,
+            vf_coef=vf_coef,
+            max_grad_norm=max_grad_norm,
+            use_sde=use_sde,
+            sde_sample_freq=sde_sample_freq,
+            rollout_buffer_class=rollout_buffer_class,
+            rollout_buffer_kwargs=rollout_buffer_kwargs,
+            target_kl=target_kl,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=_init_setup_model,
+        )
+
+    # ------------------------------------------------------------------ setup / persistence
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        # a placeholder reference (KL 0 at the start); also what `load` restores the saved one into
+        self.reference_policy = frozen_copy(self.policy, device=self.device)  # type: ignore[assignment]
+        self.last_kl_ref = float("nan")
+
+    def _get_torch_save_params(self) -> Tuple[List[str], List[str]]:
+        state_dicts, torch_vars = super()._get_torch_save_params()
+        return [*state_dicts, "reference_policy"], torch_vars
+
+    def set_parameters(self, load_path_or_dict, exact_match: bool = True, device="auto") -> None:  # type: ignore[override]
+        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
+        # load_state_dict keeps requires_grad flags, but be explicit: the reference stays frozen
+        for p in self.reference_policy.parameters():
+            p.requires_grad_(False)
+        self.reference_policy.set_training_mode(False)
+
+    def set_reference_policy(self, policy: BasePolicy, *, log_std: float | None = None) -> None:
+        """Freeze a deep copy of ``policy`` as ``pi_ref``.
+
+        ``log_std`` (optional) overwrites the copy's ``log_std`` (REFERENCE 6: after resetting the
+        trained policy's log-std to -1.6, set the reference's too, so the KL starts at 0).
+        The policy must have the same observation and action spaces as this model's.
+        """
+        if policy.observation_space != self.observation_space or policy.action_space != self.action_space:
+            raise ValueError(
+                "reference policy spaces differ from the model's: "
+                f"{policy.observation_space}/{policy.action_space} vs {self.observation_space}/{self.action_space}"
+            )
+        ref = frozen_copy(policy, device=self.device)
+        if log_std is not None:
+            from gcpo.rl.policies import set_log_std
+
+            set_log_std(ref, log_std)  # type: ignore[arg-type]
+        self.reference_policy = ref  # type: ignore[assignment]
+
+    def load_pretrained(
+        self, policy_or_state_dict: BasePolicy | Dict[str, th.Tensor], *, log_std: float | None = None
+    ) -> None:
+        """Load pre-trained (BC) weights into the policy with ``strict=True`` and freeze them as
+        the reference; ``log_std`` (optional) is then set in both (see :meth:`set_reference_policy`).
+        """
+        state = (
+            policy_or_state_dict.state_dict()
+            if isinstance(policy_or_state_dict, th.nn.Module)
+            else policy_or_state_dict
+        )
+        self.policy.load_state_dict(state, strict=True)
+        if log_std is not None:
+            from gcpo.rl.policies import set_log_std
+
+            set_log_std(self.policy, log_std)
+        self.set_reference_policy(self.policy)
+
+    def reference_kl(self, obs: th.Tensor | np.ndarray) -> th.Tensor:
+        """Per-sample ``KL(pi_ref || pi_theta)`` at encoded observations ``obs`` (no grad)."""
+        obs_t = th.as_tensor(obs, device=self.device, dtype=th.float32)
+        with th.no_grad():
+            return gaussian_kl(self.reference_policy.get_distribution(obs_t), self.policy.get_distribution(obs_t))
+
+    # ------------------------------------------------------------------ the update
+    def train(self) -> None:
+        """SB3 ``PPO.train`` (2.2.1) with the KL term added to every minibatch's loss."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
+        if self.clip_range_vf is not None:
+            clip_range_vf = self.clip_range_vf(self._current_progress_remaining)  # type: ignore[operator]
+
+        entropy_losses = []
+        pg_losses, value_losses = [], []
+        clip_fractions = []
+        kl_refs: list[float] = []
+
+        continue_training = True
+        for epoch in range(self.n_epochs):
+            approx_kl_divs = []
+            for rollout_data in self.rollout_buffer.get(self.batch_size):
+                actions = rollout_data.actions
+                if isinstance(self.action_space, spaces.Discrete):
+                    actions = rollout_data.actions.long().flatten()
+
+                if self.use_sde:
+                    self.policy.reset_noise(self.batch_size)
+
+                values, log_prob, entropy, distribution = evaluate_actions_with_distribution(
+                    self.policy, rollout_data.observations, actions
+                )
+                values = values.flatten()
+                advantages = rollout_data.advantages
+                if self.normalize_advantage and len(advantages) > 1:
+                    advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+
+                ratio = th.exp(log_prob - rollout_data.old_log_prob)
+
+                policy_loss_1 = advantages * ratio
+                policy_loss_2 = advantages * th.clamp(ratio, 1 - clip_range, 1 + clip_range)
+                policy_loss = -th.min(policy_loss_1, policy_loss_2).mean()
+
+                pg_losses.append(policy_loss.item())
+                clip_fraction = th.mean((th.abs(ratio - 1) > clip_range).float()).item()
+                clip_fractions.append(clip_fraction)
+
+                if self.clip_range_vf is None:
+                    values_pred = values
+                else:
+                    values_pred = rollout_data.old_values + th.clamp(
+                        values - rollout_data.old_values, -clip_range_vf, clip_range_vf
+                    )
+                value_loss = F.mse_loss(rollout_data.returns, values_pred)
+                value_losses.append(value_loss.item())
+
+                if entropy is None:
+                    entropy_loss = -th.mean(-log_prob)
+                else:
+                    entropy_loss = -th.mean(entropy)
+
+                entropy_losses.append(entropy_loss.item())
+
+                loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
+
+                # --- the KL towards the frozen reference policy
+                with th.no_grad():
+                    ref_distribution = self.reference_policy.get_distribution(rollout_data.observations)
+                if self.kl_coef > 0:
+                    kl_ref = gaussian_kl(ref_distribution, distribution).mean()
+                    loss = loss + self.kl_coef * kl_ref
+                    kl_refs.append(kl_ref.item())
+                else:  # logging only: leaves the update bit-identical to PPO
+                    with th.no_grad():
+                        kl_refs.append(gaussian_kl(ref_distribution, distribution).mean().item())
+
+                with th.no_grad():
+                    log_ratio = log_prob - rollout_data.old_log_prob
+                    approx_kl_div = th.mean((th.exp(log_ratio) - 1) - log_ratio).cpu().numpy()
+                    approx_kl_divs.append(approx_kl_div)
+
+                if self.target_kl is not None and approx_kl_div > 1.5 * self.target_kl:
+                    continue_training = False
+                    if self.verbose >= 1:
+                        print(f"Early stopping at step {epoch} due to reaching max kl: {approx_kl_div:.2f}")
+                    break
+
+                self.policy.optimizer.zero_grad()
+                loss.backward()
+                th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+                self.policy.optimizer.step()
+
+            self._n_updates += 1
+            if not continue_training:
+                break
+
+        explained_var = explained_variance(self.rollout_buffer.values.flatten(), self.rollout_buffer.returns.flatten())
+
+        self.logger.record("train/entropy_loss", np.mean(entropy_losses))
+        self.logger.record("train/policy_gradient_loss", np.mean(pg_losses))
+        self.logger.record("train/value_loss", np.mean(value_losses))
+        self.logger.record("train/approx_kl", np.mean(approx_kl_divs))
+        self.logger.record("train/clip_fraction", np.mean(clip_fractions))
+        self.logger.record("train/loss", loss.item())
+        self.logger.record("train/explained_variance", explained_var)
+        kl_mean = float(np.mean(kl_refs)) if kl_refs else float("nan")
+        self.last_kl_ref = kl_mean
+        self.logger.record("train/kl_ref", kl_mean)
+        self.logger.record("train/kl_coef", self.kl_coef)
+        self.logger.record("train/kl_loss", self.kl_coef * kl_mean)
+        if hasattr(self.policy, "log_std"):
+            self.logger.record("train/std", th.exp(self.policy.log_std).mean().item())
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/clip_range", clip_range)
+        if self.clip_range_vf is not None:
+            self.logger.record("train/clip_range_vf", clip_range_vf)

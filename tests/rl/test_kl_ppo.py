@@ -1,0 +1,100 @@
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import PPO
+
+from gcpo.rl.kl_ppo import KLRegularizedPPO, gaussian_kl
+from gcpo.rl.policies import make_policy_kwargs, make_vec_env, set_log_std
+
+PPO_KW = dict(n_steps=64, batch_size=64, n_epochs=2, seed=5, gamma=0.995, policy_kwargs=make_policy_kwargs())
+
+
+def _learn(cls, env_kwargs, steps=256, **kw):
+    env = make_vec_env(env_kwargs=env_kwargs, n_envs=2, seed=3, reward_scale=0.01)
+    model = cls("MlpPolicy", env, **{**PPO_KW, **kw})
+    model.learn(steps)
+    return model
+
+
+def test_kl_coef_zero_is_plain_ppo_bit_identical(env_kwargs):
+    plain = _learn(PPO, env_kwargs)
+    kl0 = _learn(KLRegularizedPPO, env_kwargs, kl_coef=0.0)
+    a, b = plain.policy.state_dict(), kl0.policy.state_dict()
+    assert a.keys() == b.keys()
+    for k in a:
+        assert th.equal(a[k], b[k]), k
+    # the optimiser state too
+    sa, sb = plain.policy.optimizer.state_dict()["state"], kl0.policy.optimizer.state_dict()["state"]
+    for k in sa:
+        assert th.equal(sa[k]["exp_avg"], sb[k]["exp_avg"])
+    # the KL is still measured and logged
+    assert np.isfinite(kl0.last_kl_ref) and kl0.last_kl_ref > 0
+    assert kl0.logger.name_to_value["train/kl_ref"] == kl0.last_kl_ref
+
+
+def test_kl_term_changes_the_update_and_pulls_to_reference(env_kwargs, spaces):
+    free = _learn(KLRegularizedPPO, env_kwargs, kl_coef=0.0)
+    # same model, with a reference of a much smaller std and a large KL weight
+    env = make_vec_env(env_kwargs=env_kwargs, n_envs=2, seed=3, reward_scale=0.01)
+    model = KLRegularizedPPO("MlpPolicy", env, kl_coef=1.0, **PPO_KW)
+    model.set_reference_policy(model.policy, log_std=-1.0)
+    assert th.all(model.reference_policy.log_std == -1.0) and th.all(model.policy.log_std == 0.0)
+    assert not any(p.requires_grad for p in model.reference_policy.parameters())
+    ref_before = {k: v.clone() for k, v in model.reference_policy.state_dict().items()}
+    model.learn(256)
+    assert not th.equal(free.policy.log_std, model.policy.log_std)
+    # the KL gradient shrinks the std towards the reference's
+    assert model.policy.log_std.mean() < free.policy.log_std.mean() - 1e-3
+    assert model.logger.name_to_value["train/kl_ref"] > 0.5  # ~ 4 dims x KL(N(0,e^-1) || N(0,1))
+    for k, v in model.reference_policy.state_dict().items():
+        assert th.equal(v, ref_before[k]), "the reference must stay frozen"
+
+
+def test_gaussian_kl_matches_closed_form(env_kwargs):
+    env = make_vec_env(env_kwargs=env_kwargs, n_envs=1, seed=0)
+    model = KLRegularizedPPO("MlpPolicy", env, kl_coef=1e-3, **PPO_KW)
+    obs = th.as_tensor(np.stack([env.reset()[0]] * 3))
+    assert th.allclose(model.reference_kl(obs), th.zeros(3))  # fresh model: reference = policy
+    set_log_std(model.policy, -0.5)
+    d_ref = model.reference_policy.get_distribution(obs)
+    d_cur = model.policy.get_distribution(obs)
+    kl = gaussian_kl(d_ref, d_cur)
+    m0, s0 = d_ref.distribution.mean, d_ref.distribution.stddev
+    m1, s1 = d_cur.distribution.mean, d_cur.distribution.stddev
+    expected = (th.log(s1 / s0) + (s0**2 + (m0 - m1) ** 2) / (2 * s1**2) - 0.5).sum(-1)
+    assert kl.shape == (3,)
+    assert th.allclose(kl, expected, atol=1e-6)
+    assert th.allclose(model.reference_kl(obs), expected, atol=1e-6)
+
+
+def test_save_load_keeps_reference_and_coef(env_kwargs, tmp_path):
+    env = make_vec_env(env_kwargs=env_kwargs, n_envs=1, seed=0)
+    model = KLRegularizedPPO("MlpPolicy", env, kl_coef=0.25, **PPO_KW)
+    model.set_reference_policy(model.policy, log_std=-2.0)
+    model.save(tmp_path / "m.zip")
+    loaded = KLRegularizedPPO.load(tmp_path / "m.zip")
+    assert loaded.kl_coef == 0.25
+    assert th.all(loaded.reference_policy.log_std == -2.0)
+    assert not any(p.requires_grad for p in loaded.reference_policy.parameters())
+    with pytest.raises(ValueError):
+        KLRegularizedPPO("MlpPolicy", env, kl_coef=-1.0)
+
+
+def test_gsde_bc_policy_loads_and_trains_with_kl(demos, spaces, env_kwargs):
+    from gcpo.rl.bc import train_bc
+
+    train, val = demos
+    obs_space, act_space = spaces
+    policy, _ = train_bc(
+        transitions=train, val_transitions=val, observation_space=obs_space, action_space=act_space,
+        rng=np.random.default_rng(0), batch_size=128, epochs=1, ent_weight=1e-2, l2_weight=0.0, lr=1e-3,
+        seed=0, use_sde=True,
+    )
+    env = make_vec_env(env_kwargs=env_kwargs, n_envs=2, seed=0, reward_scale=0.01)
+    model = KLRegularizedPPO("MlpPolicy", env, kl_coef=0.1, use_sde=True, **PPO_KW)
+    model.load_pretrained(policy, log_std=-2.0)
+    assert model.policy.log_std.shape == (128, 4)
+    obs = th.as_tensor(env.reset())
+    assert float(model.reference_kl(obs).abs().max()) < 1e-6
+    model.learn(128)
+    assert np.isfinite(model.last_kl_ref) and model.last_kl_ref > 0
