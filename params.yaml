@@ -1,6 +1,8 @@
 # gcpo pipeline parameters. Every section is validated up front (gcpo/config.py documents each
 # key); `dvc exp run -S section.key=value` changes one and re-runs only the stages that read it.
 
+seeds: [0, 1]             # every learning stage runs once per seed (in parallel); figures are mean +- std
+
 env:                      # the task that learning stages train and evaluate on (paper Table 5)
   goal_space: hard        # easy | medium | hard
   reward_type: NMR        # MR (eq. 4) | NMR (eq. 5)
@@ -29,12 +31,21 @@ refine_demos:             # IRPO: D^0 -> D^1 -> ... -> D^K
   bc_epochs: 30
   bc_batch_size: 2048
   warmup_steps: 100000
-  ppo_steps: 1000000
+  ppo:
+    total_steps: 1000000
+    n_envs: 16
+    n_steps: 256
+    batch_size: 1024
+    n_epochs: 5
+    lr: 0.0003
+    kl_coef: 0.001
+    log_std: -1.6
+    reward_scale: 0.01
+  mirror: true
   n_workers: 0
   chunk_size: 128
 
 pretrain_bc:              # imitation's BC (paper Table 6a)
-  seed: 0
   demos: 0                # which D^k (0 = the PID's)
   fraction: 1.0           # 0.1 / 0.5 / 1.0 ablation
   batch_size: 2048
@@ -46,7 +57,6 @@ pretrain_bc:              # imitation's BC (paper Table 6a)
   eval_goals: 200
 
 warmup_value:             # value net on online rollouts, policy frozen (appendix C)
-  seed: 0
   max_steps: 200000
   lr: 0.001
   patience: 3
@@ -59,7 +69,6 @@ warmup_value:             # value net on online rollouts, policy frozen (appendi
   reward_scale: 0.01
 
 train_gcpo:               # KL-regularised PPO + online self-curriculum (Algorithm 1)
-  seed: 0
   ppo:
     total_steps: 2000000
     n_envs: 16
@@ -85,6 +94,19 @@ train_gcpo:               # KL-regularised PPO + online self-curriculum (Algorit
     min_goals: 10
     n_candidates: 20      # M
     reg_covar: 0.001
+
+train_sac_her_mega:       # the off-policy baseline: SAC + HER (Markovian reward) + MEGA goals
+  total_steps: 150000
+  n_envs: 4
+  learning_starts: 5000
+  batch_size: 512
+  train_freq: 4
+  gradient_steps: 1
+  lr: 0.0003
+  gamma: 0.995
+  n_sampled_goal: 4
+  refit_every: 5000
+  n_candidates: 20
 
 evaluate:
   seed: 12345

@@ -287,24 +287,9 @@ def make_grid(grid: GridParams) -> "Any":
 
 
 @dataclass(frozen=True)
-class RefineParams:
-    """``refine_demos``: IRPO-style refinement D^0 -> D^1 -> ... -> D^K."""
-
-    seed: int = spec(0, "seed of the stage", ge=0)
-    iterations: int = spec(1, "number of refinement iterations K (0 = keep D^0)", ge=0)
-    bc_epochs: int = spec(30, "BC epochs per iteration", ge=1)
-    bc_batch_size: int = spec(2048, "BC minibatch size", ge=1)
-    warmup_steps: int = spec(100_000, "value warm-up budget per iteration [env steps]", ge=0)
-    ppo_steps: int = spec(1_000_000, "KL-PPO budget per iteration [env steps]", ge=0)
-    n_workers: int = spec(0, "rollout worker processes (0 = every core)", ge=0)
-    chunk_size: int = spec(128, "goals per resumable rollout chunk", ge=1)
-
-
-@dataclass(frozen=True)
 class BCParams:
     """``pretrain_bc``: behavioural cloning with imitation's BC (paper Table 6a)."""
 
-    seed: int = spec(0, "seed of the stage", ge=0)
     demos: int = spec(0, "which demonstration set D^k to train on (0 = the PID's)", ge=0)
     fraction: float = spec(1.0, "fraction of the demonstrations used (10/50/100 % ablation)", gt=0.0, le=1.0)
     batch_size: int = spec(2048, "minibatch size", ge=1)
@@ -320,7 +305,6 @@ class BCParams:
 class WarmupParams:
     """``warmup_value``: train the value net with the policy frozen (paper appendix C)."""
 
-    seed: int = spec(0, "seed of the stage", ge=0)
     max_steps: int = spec(200_000, "step budget [env steps]", ge=0)
     lr: float = spec(1e-3, "value learning rate", gt=0.0)
     patience: int = spec(3, "rounds without explained-variance gain before stopping", ge=1)
@@ -372,9 +356,40 @@ class CurriculumParams:
 class TrainParams:
     """``train_gcpo``: KL-PPO with the self-curriculum from the warmed-up policy."""
 
-    seed: int = spec(0, "seed of the stage", ge=0)
     ppo: PPOParams = spec(default_factory=PPOParams, help="KL-regularised PPO")
     curriculum: CurriculumParams = spec(default_factory=CurriculumParams, help="self-curriculum")
+
+
+@dataclass(frozen=True)
+class RefineParams:
+    """``refine_demos``: IRPO-style refinement D^0 -> D^1 -> ... -> D^K (BC, warm-up, KL-PPO, grid rollout)."""
+
+    seed: int = spec(0, "seed of the stage", ge=0)
+    iterations: int = spec(1, "number of refinement iterations K (0 = none)", ge=0)
+    bc_epochs: int = spec(30, "BC epochs per iteration", ge=1)
+    bc_batch_size: int = spec(2048, "BC minibatch size", ge=1)
+    warmup_steps: int = spec(100_000, "value warm-up budget per iteration [env steps]", ge=0)
+    ppo: PPOParams = spec(default_factory=lambda: PPOParams(total_steps=1_000_000), help="KL-PPO of each iteration")
+    mirror: bool = spec(True, "mirror-augment each D^k")
+    n_workers: int = spec(0, "rollout worker processes (0 = every core)", ge=0)
+    chunk_size: int = spec(128, "goals per resumable rollout chunk", ge=1)
+
+
+@dataclass(frozen=True)
+class SACParams:
+    """``train_sac_her_mega``: the SAC + HER + MEGA baseline (trained on the Markovian reward)."""
+
+    total_steps: int = spec(150_000, "training budget [env steps]", ge=1)
+    n_envs: int = spec(4, "parallel envs", ge=1)
+    learning_starts: int = spec(5_000, "random steps before learning", ge=0)
+    batch_size: int = spec(512, "minibatch size", ge=1)
+    train_freq: int = spec(4, "env steps (per env) between updates", ge=1)
+    gradient_steps: int = spec(1, "gradient steps per update", ge=1)
+    lr: float = spec(3e-4, "learning rate", gt=0.0)
+    gamma: float = spec(0.995, "discount", gt=0.0, lt=1.0)
+    n_sampled_goal: int = spec(4, "HER relabelled goals per transition", ge=0)
+    refit_every: int = spec(5_000, "steps between MEGA refits on the replay buffer", ge=1)
+    n_candidates: int = spec(20, "MEGA candidates M", ge=1)
 
 
 @dataclass(frozen=True)
@@ -384,3 +399,17 @@ class EvaluateParams:
     seed: int = spec(12345, "seed of the evaluation goals", ge=0)
     n_goals: int = spec(1000, "goals drawn uniformly from the desired space", ge=1)
     n_envs: int = spec(16, "envs stepped in one batch", ge=1)
+
+
+def load_seeds(path: str | Path = "params.yaml", params: Mapping[str, Any] | None = None) -> list[int]:
+    """The top-level ``seeds`` list: every learning stage runs once per seed."""
+    data = read_params(path) if params is None else params
+    seeds = data.get("seeds", [0])
+    if not isinstance(seeds, list) or not seeds:
+        raise ParamsError(f"seeds = {seeds!r} has the wrong type; allowed: a non-empty list of integers >= 0")
+    for s in seeds:
+        if isinstance(s, bool) or not isinstance(s, int) or s < 0:
+            raise ParamsError(f"seeds = {seeds!r} holds {s!r}; allowed: integers >= 0")
+    if len(set(seeds)) != len(seeds):
+        raise ParamsError(f"seeds = {seeds!r} repeats a seed; allowed: distinct integers")
+    return list(seeds)

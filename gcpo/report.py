@@ -39,10 +39,12 @@ def mean_std(values: Sequence[float]) -> tuple[float, float]:
     return float(v.mean()), float(v.std(ddof=0))
 
 
-def fmt(ms: tuple[float, float], digits: int = 2) -> str:
+def fmt(ms: tuple[float, float], digits: int = 2, general: bool = False) -> str:
     m, s = ms
     if math.isnan(m):
         return "–"
+    if general:
+        return f"{m:.3g} ± {s:.2g}"
     return f"{m:.{digits}f} ± {s:.{digits}f}"
 
 
@@ -53,7 +55,7 @@ def aggregate(rows: Iterable[Mapping[str, Any]]) -> dict[tuple[str, int], dict[s
         groups[(r["method"], int(r.get("demos", 0)))].append(r)
     out = {}
     for key, rs in groups.items():
-        out[key] = {m: mean_std([float(r[m]) * (100.0 if m.startswith("success") else 1.0) for r in rs if m in r]) for m in METRIC_KEYS}
+        out[key] = {m: mean_std([float(r[m]) * (100.0 if m.startswith("success") else 1.0) for r in rs if r.get(m) is not None]) for m in METRIC_KEYS}
         out[key]["n_seeds"] = (float(len(rs)), 0.0)
     return out
 
@@ -77,7 +79,7 @@ def ordering_checks(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, floa
         lines.append(f"GCPO w/o pre-training near zero (< 5 %): {'holds' if gnp[0] < 5.0 else 'does not hold'} ({gnp[0]:.2f})")
     if g is not None and gnc is not None:
         spread = max(g[1], gnc[1])
-        if abs(g[0] - gnc[0]) < spread:
+        if abs(g[0] - gnc[0]) <= spread:
             lines.append(
                 f"GCPO and GCPO w/o curriculum differ by {abs(g[0] - gnc[0]):.2f} points, less than their seed "
                 f"spread ({spread:.2f}): not ranked"
@@ -101,6 +103,6 @@ def results_table(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]
             paper = PAPER_TABLE2_NMR.get(m, {}).get(d)
             lines.append(
                 f"| D_E^{d} | {METHOD_LABELS[m]} | {fmt(a['success_rate_nmr'])} | {fmt(paper) if paper else '–'} | "
-                f"{fmt(a['success_rate_mr'])} | {fmt(a['mean_length'], 1)} | {fmt(a['mean_smoothness'], 3)} | {int(a['n_seeds'][0])} |"
+                f"{fmt(a['success_rate_mr'])} | {fmt(a['mean_length'], 1)} | {fmt(a['mean_smoothness'], general=True)} | {int(a['n_seeds'][0])} |"
             )
     return "\n".join(lines)

@@ -9,6 +9,7 @@ from gcpo.config import (
     EvaluateParams,
     ParamsError,
     RefineParams,
+    SACParams,
     TrainParams,
     WarmupParams,
     load_section,
@@ -24,6 +25,7 @@ SECTIONS = [
     (BCParams, "pretrain_bc"),
     (WarmupParams, "warmup_value"),
     (TrainParams, "train_gcpo"),
+    (SACParams, "train_sac_her_mega"),
     (EvaluateParams, "evaluate"),
 ]
 
@@ -37,7 +39,7 @@ def test_shipped_params_validate(cls, name):
 def test_shipped_params_have_no_extra_sections():
     known = {name for _, name in SECTIONS}
     extra = set(read_params("params.yaml")) - known
-    assert extra <= {"baselines", "report", "seeds"}, extra
+    assert extra <= {"seeds"}, extra
 
 
 @pytest.mark.parametrize(
@@ -83,3 +85,12 @@ def test_missing_section_and_file(tmp_path):
         load_section(TrainParams, "train_gcpo", p)
     with pytest.raises(ParamsError, match="does not exist"):
         load_section(TrainParams, "train_gcpo", tmp_path / "nope.yaml")
+
+
+def test_seeds_validated(tmp_path):
+    from gcpo.config import load_seeds
+
+    assert load_seeds("params.yaml") == [0, 1]
+    for bad, msg in [([], "non-empty"), ([0, -1], "holds -1"), ([1, 1], "repeats"), ("0", "wrong type")]:
+        with pytest.raises(ParamsError, match=msg):
+            load_seeds(params={"seeds": bad})

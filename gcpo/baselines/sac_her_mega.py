@@ -162,11 +162,17 @@ def train_sac_her_mega(
     mega: dict[str, Any] | None = None,
     callback: BaseCallback | None = None,
 ) -> SAC:
-    """Train SAC + HER (future, k=n_sampled_goal) with MEGA behavioural goals."""
+    """Train SAC + HER (future, k=n_sampled_goal) with MEGA behavioural goals.
+
+    ``learning_starts`` is raised to one full episode per env if it is lower: HER cannot sample
+    before an episode has ended.
+    """
     import torch
 
     torch.set_num_threads(1)
     venv = make_sac_env(env_kwargs, n_envs, seed)
+    # HER samples only from finished episodes: wait for at least one full episode per env
+    learning_starts = max(learning_starts, n_envs * (int(env_kwargs.get("max_episode_steps", 400)) + 1))
     space = VelocityVectorControlEnv(**dict(env_kwargs, reward_type="MR"), simulator=_NoSim()).goal_space
     model = SAC(
         policy="MultiInputPolicy",

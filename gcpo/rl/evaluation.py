@@ -136,7 +136,13 @@ class GoalEvaluator:
         seed: int = 0,
     ) -> EvalResult:
         """Fly every goal once; see :func:`evaluate_policy_on_goals`."""
-        policy = _as_policy(policy_or_model)
+        raw_actor = None
+        if callable(policy_or_model) and not isinstance(policy_or_model, (BasePolicy, BaseAlgorithm)):
+            # any actor on raw (batched) dict observations, e.g. the SAC+HER baseline's
+            raw_actor = policy_or_model
+            policy = _RawActorShim(self.envs[0].action_space)
+        else:
+            policy = _as_policy(policy_or_model)
         goals = np.asarray(goals, dtype=np.float64).reshape(-1, 3)
         n = len(goals)
         if n and not np.all(self.goal_space.contains(goals)):
@@ -184,18 +190,21 @@ class GoalEvaluator:
                 active = [k for k, s in enumerate(slots) if s is not None]
                 batch = {
                     key: np.stack([obs_rows[k][key] for k in active])  # type: ignore[index]
-                    for key in ("observation", "desired_goal")
+                    for key in ("observation", "achieved_goal", "desired_goal")
                 }
-                feats = th.as_tensor(encode_observation(batch), device=policy.device)
-                with th.no_grad():
-                    dist = policy.get_distribution(feats)
-                    if deterministic:
-                        act_t = dist.get_actions(deterministic=True)
-                    else:  # the per-step marginal Gaussian, sampled from a private generator
-                        normal = dist.distribution
-                        noise = th.randn(normal.mean.shape, generator=gen, device=policy.device)
-                        act_t = normal.mean + normal.stddev * noise
-                acts = np.clip(act_t.cpu().numpy(), low, high)
+                if raw_actor is not None:
+                    acts = np.clip(np.asarray(raw_actor(batch), dtype=np.float64).reshape(len(active), -1), low, high)
+                else:
+                    feats = th.as_tensor(encode_observation(batch), device=policy.device)
+                    with th.no_grad():
+                        dist = policy.get_distribution(feats)
+                        if deterministic:
+                            act_t = dist.get_actions(deterministic=True)
+                        else:  # the per-step marginal Gaussian, sampled from a private generator
+                            normal = dist.distribution
+                            noise = th.randn(normal.mean.shape, generator=gen, device=policy.device)
+                            act_t = normal.mean + normal.stddev * noise
+                    acts = np.clip(act_t.cpu().numpy(), low, high)
                 for row, k in enumerate(active):
                     i = slots[k]
                     assert i is not None
@@ -244,6 +253,18 @@ class GoalEvaluator:
             final_distance_nmr=final_d,
             actions_nmr=actions_out,
         )
+
+
+class _RawActorShim:
+    """Stands in for an SB3 policy's attributes when a plain callable actor is evaluated."""
+
+    def __init__(self, action_space) -> None:
+        self.action_space = action_space
+        self.device = th.device("cpu")
+        self.training = False
+
+    def set_training_mode(self, mode: bool) -> None:
+        self.training = mode
 
 
 def evaluate_policy_on_goals(

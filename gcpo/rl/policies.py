@@ -7,6 +7,7 @@ BC (:mod:`gcpo.rl.bc`) and PPO (:mod:`gcpo.rl.kl_ppo`) build the *same* SB3
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -148,3 +149,16 @@ def make_vec_env(
     if reward_scale != 1.0:
         venv = ScaleReward(venv, scale=reward_scale)
     return venv
+
+
+def load_policy(path: str | Path, device: str = "cpu") -> ActorCriticPolicy:
+    """Load an ``ActorCriticPolicy`` saved by ``policy.save(path)``.
+
+    SB3 2.2's ``BasePolicy.load`` calls ``torch.load`` with torch's default ``weights_only=True``
+    (torch >= 2.6), which refuses the gymnasium spaces it saved; these are our own files, so they
+    are loaded with ``weights_only=False``.
+    """
+    saved = th.load(str(path), map_location=device, weights_only=False)
+    policy = ActorCriticPolicy(**saved["data"])
+    policy.load_state_dict(saved["state_dict"], strict=True)
+    return policy.to(device)

@@ -1,0 +1,248 @@
+# The GCPO pipeline. Every stage lists exactly the params sections it reads, so that an edit
+# re-runs only what depends on it:
+#   train_gcpo.curriculum.*   -> train_gcpo@*, train_gcpo_no_pretrain, evaluate@*, report
+#   pretrain_bc.fraction      -> pretrain_bc and everything after it, never the demonstrations
+#   collect_demos.grid        -> everything
+# Main chain:  dvc repro evaluate@gcpo      Whole comparison:  dvc repro
+
+stages:
+  collect_demos:
+    cmd: python stages/collect_demos.py --params params.yaml --out data/demos/d0 --metrics metrics/collect_demos.json --plots plots/collect_demos --no-progress
+    deps:
+      - stages/collect_demos.py
+      - gcpo/envs
+      - gcpo/demos/pid.py
+      - gcpo/demos/rollout.py
+      - gcpo/demos/collect.py
+      - gcpo/demos/dataset.py
+      - gcpo/demos/mirror.py
+    params:
+      - collect_demos
+    outs:
+      - data/demos/d0
+    metrics:
+      - metrics/collect_demos.json:
+          cache: false
+    plots:
+      - plots/collect_demos/lengths.csv:
+          cache: false
+          x: length
+          y: count
+      - plots/collect_demos/lengths.png:
+          cache: false
+      - plots/collect_demos/coverage.png:
+          cache: false
+
+  refine_demos:
+    cmd: python stages/refine_demos.py --params params.yaml --d0 data/demos/d0 --out data/demos/refined --metrics metrics/refine_demos.json --plots plots/refine_demos --no-progress
+    deps:
+      - data/demos/d0
+      - stages/refine_demos.py
+      - gcpo/demos
+      - gcpo/rl
+      - gcpo/curriculum
+      - gcpo/pipeline.py
+      - gcpo/envs
+    params:
+      - refine_demos
+      - collect_demos
+      - env
+    outs:
+      - data/demos/refined
+    metrics:
+      - metrics/refine_demos.json:
+          cache: false
+    plots:
+      - plots/refine_demos/iterations.csv:
+          cache: false
+          x: iteration
+          y: coverage_pct
+      - plots/refine_demos/iterations.png:
+          cache: false
+
+  pretrain_bc:
+    cmd: python stages/pretrain_bc.py --params params.yaml --demos data/demos --out models/bc --metrics metrics/pretrain_bc.json --plots plots/pretrain_bc
+    deps:
+      - data/demos/d0
+      - data/demos/refined
+      - stages/pretrain_bc.py
+      - gcpo/rl/bc.py
+      - gcpo/rl/evaluation.py
+      - gcpo/demos/dataset.py
+      - gcpo/pipeline.py
+    params:
+      - pretrain_bc
+      - env
+      - seeds
+    outs:
+      - models/bc
+    metrics:
+      - metrics/pretrain_bc.json:
+          cache: false
+    plots:
+      - plots/pretrain_bc/loss.csv:
+          cache: false
+          x: epoch
+          y: val_loss
+      - plots/pretrain_bc/loss.png:
+          cache: false
+
+  warmup_value:
+    cmd: python stages/warmup_value.py --params params.yaml --bc models/bc --out models/warmup --metrics metrics/warmup_value.json --plots plots/warmup_value
+    deps:
+      - models/bc
+      - stages/warmup_value.py
+      - gcpo/rl
+      - gcpo/pipeline.py
+    params:
+      - warmup_value
+      - env
+      - seeds
+    outs:
+      - models/warmup
+    metrics:
+      - metrics/warmup_value.json:
+          cache: false
+    plots:
+      - plots/warmup_value/explained_variance.csv:
+          cache: false
+          x: steps
+          y: explained_variance
+
+  train_gcpo:
+    foreach: [gcpo, gcpo_no_curriculum]
+    do:
+      cmd: python stages/train_gcpo.py --variant ${item} --params params.yaml --init models/warmup --demos data/demos/d0 --out models/${item} --metrics metrics/train_gcpo/${item}.json --plots plots/train_gcpo/${item}
+      deps:
+        - models/warmup
+        - data/demos/d0
+        - stages/train_gcpo.py
+        - gcpo/rl
+        - gcpo/curriculum
+        - gcpo/pipeline.py
+      params:
+        - train_gcpo
+        - env
+        - seeds
+      outs:
+        - models/${item}
+      metrics:
+        - metrics/train_gcpo/${item}.json:
+            cache: false
+      plots:
+        - plots/train_gcpo/${item}/curve.csv:
+            cache: false
+            x: timesteps
+            y: eval_success_rate
+        - plots/train_gcpo/${item}/goals.csv:
+            cache: false
+            x: timesteps
+            y: mu
+        - plots/train_gcpo/${item}/success.png:
+            cache: false
+        - plots/train_gcpo/${item}/difficulty.png:
+            cache: false
+        - plots/train_gcpo/${item}/goals.png:
+            cache: false
+
+  train_gcpo_no_pretrain:
+    cmd: python stages/train_gcpo.py --variant gcpo_no_pretrain --params params.yaml --out models/gcpo_no_pretrain --metrics metrics/train_gcpo/gcpo_no_pretrain.json --plots plots/train_gcpo/gcpo_no_pretrain
+    deps:
+      - stages/train_gcpo.py
+      - gcpo/rl
+      - gcpo/curriculum
+      - gcpo/pipeline.py
+    params:
+      - train_gcpo
+      - env
+      - seeds
+    outs:
+      - models/gcpo_no_pretrain
+    metrics:
+      - metrics/train_gcpo/gcpo_no_pretrain.json:
+          cache: false
+    plots:
+      - plots/train_gcpo/gcpo_no_pretrain/curve.csv:
+          cache: false
+          x: timesteps
+          y: eval_success_rate
+      - plots/train_gcpo/gcpo_no_pretrain/success.png:
+          cache: false
+
+  train_sac_her_mega:
+    cmd: python stages/train_sac_her_mega.py --params params.yaml --out models/sac_her_mega --metrics metrics/train_sac_her_mega.json
+    deps:
+      - stages/train_sac_her_mega.py
+      - gcpo/baselines
+      - gcpo/curriculum
+      - gcpo/envs
+    params:
+      - train_sac_her_mega
+      - env
+      - seeds
+    outs:
+      - models/sac_her_mega
+    metrics:
+      - metrics/train_sac_her_mega.json:
+          cache: false
+
+  evaluate:
+    foreach:
+      bc: {models: models/bc}
+      gcpo: {models: models/gcpo}
+      gcpo_no_curriculum: {models: models/gcpo_no_curriculum}
+      gcpo_no_pretrain: {models: models/gcpo_no_pretrain}
+      sac_her_mega: {models: models/sac_her_mega}
+    do:
+      cmd: python stages/evaluate.py --method ${key} --params params.yaml --models ${item.models} --metrics metrics/evaluate/${key}.json --plots plots/evaluate/${key}
+      deps:
+        - ${item.models}
+        - stages/evaluate.py
+        - gcpo/rl/evaluation.py
+        - gcpo/pipeline.py
+      params:
+        - evaluate
+        - env
+        - seeds
+      metrics:
+        - metrics/evaluate/${key}.json:
+            cache: false
+      plots:
+        - plots/evaluate/${key}/achieved.csv:
+            cache: false
+            x: v
+            y: mu
+        - plots/evaluate/${key}/achieved_goals.png:
+            cache: false
+
+  report:
+    cmd: python stages/report.py --params params.yaml --metrics metrics --plots plots --out reports/results.md
+    deps:
+      - stages/report.py
+      - gcpo/report.py
+      - metrics/evaluate/bc.json
+      - metrics/evaluate/gcpo.json
+      - metrics/evaluate/gcpo_no_curriculum.json
+      - metrics/evaluate/gcpo_no_pretrain.json
+      - metrics/evaluate/sac_her_mega.json
+    params:
+      - pretrain_bc.demos
+      - env
+      - seeds
+    outs:
+      - reports/results.md:
+          cache: false
+      - reports/figures:
+          cache: false
+
+plots:
+  - difficulty of behavioural goals:
+      template: linear
+      x: timesteps
+      y:
+        plots/train_gcpo/gcpo/curve.csv: behaviour_goal_difficulty
+        plots/train_gcpo/gcpo_no_curriculum/curve.csv: behaviour_goal_difficulty
+  - demonstration length over refinement:
+      x: iteration
+      y:
+        plots/refine_demos/iterations.csv: length_mean

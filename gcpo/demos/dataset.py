@@ -1,0 +1,585 @@
+"""Demonstration sets: one on-disk format, loaded into a frozen :class:`DemoSet`.
+
+On disk
+-------
+A demonstration set is a directory holding two files:
+
+``demos.npz``
+    An uncompressed NumPy ``.npz`` archive (readable with ``np.load``; no pickles) with the
+    arrays below, written in this order with fixed zip timestamps, so the same set always has
+    the same bytes. ``N`` trajectories of lengths ``T_i``, ``M = sum(T_i + 1)`` observation rows,
+    ``K = sum(T_i) = M - N`` action rows, ``G`` goals tried. Trajectory i owns the observation rows
+    ``offsets[i] : offsets[i+1]`` (``T_i + 1`` of them, reset to terminal observation) and the
+    action rows ``offsets[i] - i : offsets[i+1] - i - 1`` (``T_i``):
+
+    | array | shape | dtype | meaning |
+    |-------|-------|-------|---------|
+    | ``goal`` | (N, 3) | float64 | the pinned goal (v, mu, chi) of each trajectory |
+    | ``length`` | (N,) | int64 | its number of steps ``T_i`` |
+    | ``success`` | (N,) | bool | always True: only successes are demonstrations |
+    | ``source`` | (N,) | int8 | who flew it, index into :data:`SOURCES` (0 pid, 1 mirror, 2 policy) |
+    | ``iteration`` | (N,) | int64 | refinement iteration k of D^k that produced it |
+    | ``offsets`` | (N+1,) | int64 | trajectory i's observation rows: ``offsets[i] : offsets[i+1]`` |
+    | ``obs_observation`` | (M, 8) | float32 | the env's ``observation`` (phi, theta, psi, v, mu, chi, p, h) |
+    | ``obs_achieved_goal`` | (M, 3) | float32 | the env's ``achieved_goal`` |
+    | ``obs_desired_goal`` | (M, 3) | float32 | the env's ``desired_goal`` |
+    | ``actions`` | (K, 4) | float32 | aileron, elevator, rudder, throttle, exactly as applied |
+    | ``tried_goal`` | (G, 3) | float64 | every goal attempted |
+    | ``tried_success`` | (G,) | bool | whether the set holds a demonstration for it |
+    | ``tried_length`` | (G,) | int64 | that demonstration's length, else the failed attempt's length |
+    | ``tried_reason`` | (G,) | int8 | ``success`` or the failure's termination reason, index into :data:`REASONS` |
+
+``meta.json``
+    ``format``/``version``, the ``content_hash`` (:meth:`DemoSet.content_hash`), the array
+    dtypes and shapes, the code tables, the :meth:`DemoSet.summary` and free-form ``info``
+    (e.g. the params that produced the set). It is written last; :meth:`DemoSet.load` refuses a
+    set whose arrays do not match its hash.
+
+:meth:`DemoSet.save` writes into a temporary directory next to the target and renames it into
+place, so an interrupted save never leaves a set that looks complete.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from gcpo.demos.rollout import REASON_CODE, REASONS, Episode
+
+FORMAT = "gcpo-demoset"
+VERSION = 1
+
+SOURCES: tuple[str, ...] = ("pid", "mirror", "policy")
+"""trajectory source codes (index = code)"""
+SOURCE_CODE: dict[str, int] = {s: i for i, s in enumerate(SOURCES)}
+
+ARRAY_NAMES: tuple[str, ...] = (
+    "goal",
+    "length",
+    "success",
+    "source",
+    "iteration",
+    "offsets",
+    "obs_observation",
+    "obs_achieved_goal",
+    "obs_desired_goal",
+    "actions",
+    "tried_goal",
+    "tried_success",
+    "tried_length",
+    "tried_reason",
+)
+"""the arrays of a set, in file and hash order"""
+
+_DTYPES: dict[str, str] = {
+    "goal": "<f8",
+    "length": "<i8",
+    "success": "|b1",
+    "source": "|i1",
+    "iteration": "<i8",
+    "offsets": "<i8",
+    "obs_observation": "<f4",
+    "obs_achieved_goal": "<f4",
+    "obs_desired_goal": "<f4",
+    "actions": "<f4",
+    "tried_goal": "<f8",
+    "tried_success": "|b1",
+    "tried_length": "<i8",
+    "tried_reason": "|i1",
+}
+_WIDTH = {"goal": 3, "obs_observation": 8, "obs_achieved_goal": 3, "obs_desired_goal": 3, "actions": 4, "tried_goal": 3}
+
+
+# ---------------------------------------------------------------------------- npz files
+def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray], *, atomic: bool = False) -> None:
+    """Write ``arrays`` as an uncompressed ``.npz`` with fixed timestamps (same input, same bytes).
+
+    With ``atomic`` the file is written to a temporary name next to ``path`` and moved into place
+    with ``os.replace``, so ``path`` is either the old file, the complete new one, or absent.
+    """
+    path = Path(path)
+    target = path.with_name(f"{path.name}.tmp{os.getpid()}") if atomic else path
+    try:
+        with open(target, "wb") as fh:
+            with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+                for name, a in arrays.items():
+                    info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                    info.compress_type = zipfile.ZIP_STORED
+                    info.external_attr = 0o644 << 16
+                    with zf.open(info, "w", force_zip64=True) as f:
+                        np.lib.format.write_array(f, np.asarray(a), allow_pickle=False)
+            fh.flush()
+            os.fsync(fh.fileno())
+        if atomic:
+            os.replace(target, path)
+    except BaseException:
+        if atomic:
+            Path(target).unlink(missing_ok=True)
+        raise
+
+
+def read_npz(path: str | Path) -> dict[str, np.ndarray]:
+    """Every array of an ``.npz`` file, read into memory (no pickles allowed)."""
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+# ---------------------------------------------------------------------------- smoothness
+def control_smoothness(actions: np.ndarray, fs: float = 10.0) -> float:
+    """Control smoothness I_s of one trajectory (Mysore et al. 2021; lower is smoother).
+
+    For each action channel x (``actions`` is ``(T,)`` or ``(T, C)``), with the one-sided
+    amplitude spectrum of the FFT, ``M_i = 2/T |X_i|``, at the frequencies ``f_i`` of the
+    ``n = T // 2`` bins from 0 to ``fs/2`` (the CAPS reference code's spacing,
+    ``linspace(0, fs/2, n)``)::
+
+        I_s = 2 / (n fs) * sum_i M_i f_i
+
+    i.e. the mean over bins of the amplitude times the frequency normalised by the Nyquist
+    frequency. The result is averaged over channels. A constant signal scores its DC term times
+    f_0 = 0, i.e. 0 (up to rounding); a trajectory shorter than 2 steps scores 0.
+    """
+    a = np.asarray(actions, dtype=np.float64)
+    if a.ndim == 1:
+        a = a[:, None]
+    if a.ndim != 2:
+        raise ValueError(f"actions must have shape (T,) or (T, C), got {a.shape}")
+    t = a.shape[0]
+    n = t // 2
+    if n < 1 or a.shape[1] == 0:
+        return 0.0
+    amp = 2.0 / t * np.abs(np.fft.fft(a, axis=0)[:n])  # (n, C)
+    freqs = np.linspace(0.0, fs / 2.0, n)
+    per_channel = 2.0 / (n * fs) * np.sum(amp * freqs[:, None], axis=0)
+    return float(np.mean(per_channel))
+
+
+def goal_key(goal: Iterable[float]) -> tuple[float, float, float]:
+    """A hashable key for a goal (rounded to 1e-6, with -0.0 folded into 0.0)."""
+    v = tuple(float(round(float(x), 6)) + 0.0 for x in goal)
+    if len(v) != 3:
+        raise ValueError(f"a goal has 3 entries, got {v}")
+    return v  # type: ignore[return-value]
+
+
+# ---------------------------------------------------------------------------- the set
+@dataclass(frozen=True, eq=False)
+class DemoSet:
+    """A set of successful demonstrations and the record of every goal tried.
+
+    Shapes (``N`` trajectories, ``M = sum(T_i + 1)``, ``K = sum(T_i)``, ``G`` goals tried; the
+    module docstring documents each array):
+
+    - ``goal (N, 3)`` float64, ``length (N,)`` int64, ``success (N,)`` bool, ``source (N,)`` int8,
+      ``iteration (N,)`` int64, ``offsets (N+1,)`` int64
+    - ``obs_observation (M, 8)``, ``obs_achieved_goal (M, 3)``, ``obs_desired_goal (M, 3)`` float32
+    - ``actions (K, 4)`` float32
+    - ``tried_goal (G, 3)`` float64, ``tried_success (G,)`` bool, ``tried_length (G,)`` int64,
+      ``tried_reason (G,)`` int8
+
+    Arrays are read-only. ``meta`` is free-form JSON-able information (not part of the hash).
+    """
+
+    goal: np.ndarray
+    length: np.ndarray
+    success: np.ndarray
+    source: np.ndarray
+    iteration: np.ndarray
+    offsets: np.ndarray
+    obs_observation: np.ndarray
+    obs_achieved_goal: np.ndarray
+    obs_desired_goal: np.ndarray
+    actions: np.ndarray
+    tried_goal: np.ndarray
+    tried_success: np.ndarray
+    tried_length: np.ndarray
+    tried_reason: np.ndarray
+    meta: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ARRAY_NAMES:
+            a = np.asarray(getattr(self, name))
+            if name in _WIDTH:
+                a = a.reshape(-1, _WIDTH[name])
+            a = np.ascontiguousarray(a.astype(_DTYPES[name], copy=False))
+            if a is getattr(self, name):
+                a = a.copy()
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        object.__setattr__(self, "meta", dict(self.meta))
+        n = self.goal.shape[0]
+        for name in ("length", "success", "source", "iteration"):
+            if getattr(self, name).shape != (n,):
+                raise ValueError(f"{name} has shape {getattr(self, name).shape}, expected ({n},)")
+        if self.offsets.shape != (n + 1,) or self.offsets[0] != 0:
+            raise ValueError(f"offsets must have shape ({n + 1},) and start at 0, got {self.offsets.shape}")
+        if not np.array_equal(np.diff(self.offsets), self.length + 1):
+            raise ValueError("offsets do not match length + 1 observation rows per trajectory")
+        if np.any(self.length < 1):
+            raise ValueError("every trajectory needs at least one action")
+        m = int(self.offsets[-1])
+        for name in ("obs_observation", "obs_achieved_goal", "obs_desired_goal"):
+            if getattr(self, name).shape[0] != m:
+                raise ValueError(f"{name} has {getattr(self, name).shape[0]} rows, expected {m}")
+        if self.actions.shape[0] != m - n:
+            raise ValueError(f"actions has {self.actions.shape[0]} rows, expected {m - n}")
+        g = self.tried_goal.shape[0]
+        for name in ("tried_success", "tried_length", "tried_reason"):
+            if getattr(self, name).shape != (g,):
+                raise ValueError(f"{name} has shape {getattr(self, name).shape}, expected ({g},)")
+        if np.any((self.source < 0) | (self.source >= len(SOURCES))):
+            raise ValueError("source holds an unknown code")
+        if np.any((self.tried_reason < 0) | (self.tried_reason >= len(REASONS))):
+            raise ValueError("tried_reason holds an unknown code")
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def empty(cls, meta: Mapping[str, Any] | None = None) -> "DemoSet":
+        z3 = np.zeros((0, 3))
+        return cls(
+            goal=z3, length=np.zeros(0), success=np.zeros(0), source=np.zeros(0), iteration=np.zeros(0),
+            offsets=np.zeros(1), obs_observation=np.zeros((0, 8)), obs_achieved_goal=z3, obs_desired_goal=z3,
+            actions=np.zeros((0, 4)), tried_goal=z3, tried_success=np.zeros(0), tried_length=np.zeros(0),
+            tried_reason=np.zeros(0), meta=meta or {},
+        )  # fmt: skip
+
+    @classmethod
+    def from_episodes(
+        cls,
+        episodes: Sequence[Episode],
+        *,
+        source: str = "pid",
+        iteration: int = 0,
+        meta: Mapping[str, Any] | None = None,
+    ) -> "DemoSet":
+        """Successful episodes become demonstrations; every episode becomes a tried row."""
+        if source not in SOURCE_CODE:
+            raise ValueError(f"source={source!r} is unknown; allowed: {list(SOURCES)}")
+        wins = [e for e in episodes if e.success]
+        for e in wins:
+            if not e.has_trajectory or e.length < 1:
+                raise ValueError(f"successful episode {e.index} (goal {e.goal.tolist()}) has no stored trajectory")
+        return cls(**_pack(wins, [SOURCE_CODE[source]] * len(wins), [iteration] * len(wins)),
+                   tried_goal=np.array([e.goal for e in episodes]).reshape(-1, 3),
+                   tried_success=np.array([e.success for e in episodes], bool),
+                   tried_length=np.array([e.length for e in episodes], np.int64),
+                   tried_reason=np.array([REASON_CODE[e.reason] for e in episodes], np.int8),
+                   meta=meta or {})  # fmt: skip
+
+    # ------------------------------------------------------------------ access
+    @property
+    def n_trajectories(self) -> int:
+        return int(self.goal.shape[0])
+
+    def __len__(self) -> int:
+        return self.n_trajectories
+
+    def obs_slice(self, i: int) -> slice:
+        return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
+
+    def act_slice(self, i: int) -> slice:
+        return slice(int(self.offsets[i]) - i, int(self.offsets[i + 1]) - i - 1)
+
+    def obs(self, i: int) -> dict[str, np.ndarray]:
+        """Trajectory ``i``'s dict observations, each ``(T_i + 1, .)``."""
+        s = self.obs_slice(i)
+        return {
+            "observation": self.obs_observation[s],
+            "achieved_goal": self.obs_achieved_goal[s],
+            "desired_goal": self.obs_desired_goal[s],
+        }
+
+    def acts(self, i: int) -> np.ndarray:
+        """Trajectory ``i``'s actions ``(T_i, 4)``."""
+        return self.actions[self.act_slice(i)]
+
+    def episode(self, i: int) -> Episode:
+        """Trajectory ``i`` as an :class:`Episode` record."""
+        o = self.obs(i)
+        return Episode(index=i, seed=-1, goal=self.goal[i].copy(), success=bool(self.success[i]),
+                       length=int(self.length[i]), reason="success", observation=o["observation"],
+                       achieved_goal=o["achieved_goal"], desired_goal=o["desired_goal"],
+                       actions=self.acts(i))  # fmt: skip
+
+    def _tried(self) -> dict[str, np.ndarray]:
+        return {name: getattr(self, name) for name in ARRAY_NAMES if name.startswith("tried_")}
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The arrays, in :data:`ARRAY_NAMES` order."""
+        return {name: getattr(self, name) for name in ARRAY_NAMES}
+
+    def content_hash(self) -> str:
+        """sha256 (hex) over every array's name, dtype, shape and bytes, in a fixed order.
+
+        Independent of the zip container and of ``meta``: equal hashes mean equal contents.
+        """
+        h = hashlib.sha256()
+        for name in ARRAY_NAMES:
+            a = getattr(self, name)
+            h.update(name.encode())
+            h.update(a.dtype.str.encode())
+            h.update(repr(tuple(a.shape)).encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()
+
+    def by_goal(self) -> dict[tuple[float, float, float], int]:
+        """Goal key (:func:`goal_key`) -> index of its (shortest) demonstration."""
+        out: dict[tuple[float, float, float], int] = {}
+        for i, g in enumerate(self.goal):
+            k = goal_key(g)
+            if k not in out or self.length[i] < self.length[out[k]]:
+                out[k] = i
+        return out
+
+    # ------------------------------------------------------------------ derived sets
+    def subset(self, indices: Sequence[int] | np.ndarray) -> "DemoSet":
+        """The trajectories at ``indices`` (in that order); the tried record is kept unchanged."""
+        idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+        if idx.size and (idx.min() < 0 or idx.max() >= self.n_trajectories):
+            raise IndexError(f"indices must lie in [0, {self.n_trajectories}), got {idx.min()}..{idx.max()}")
+        eps = [self.episode(int(i)) for i in idx]
+        return DemoSet(**_pack(eps, self.source[idx], self.iteration[idx]), **self._tried(), meta=self.meta)
+
+    def fraction(self, frac: float, rng: np.random.Generator | int) -> "DemoSet":
+        """A random ``frac`` of the trajectories (at least one), in their original order.
+
+        Reproducible: the same ``rng`` seed draws the same subset.
+        """
+        if not 0.0 < frac <= 1.0:
+            raise ValueError(f"frac={frac} must lie in (0, 1]")
+        rng = np.random.default_rng(rng) if not isinstance(rng, np.random.Generator) else rng
+        n = self.n_trajectories
+        k = min(n, max(1, int(round(frac * n)))) if n else 0
+        return self.subset(np.sort(rng.choice(n, size=k, replace=False)) if k else [])
+
+    def merge(self, other: "DemoSet") -> tuple["DemoSet", dict[str, int]]:
+        """Add ``other``'s demonstrations where they help (IRPO's rule).
+
+        For each of ``other``'s trajectories, in order: if its goal has no demonstration here, it
+        is added (appended); if it has a strictly longer one, that one is replaced in place;
+        otherwise it is dropped. The tried record becomes the union of both (this set's goals
+        first): ``tried_success`` says whether the merged set holds a demonstration, with its
+        length; a goal still without one keeps this set's failure record (else ``other``'s).
+        Returns the merged set and counts ``{"added", "replaced", "kept"}``.
+        """
+        eps = [self.episode(i) for i in range(self.n_trajectories)]
+        src = list(self.source)
+        it = list(self.iteration)
+        where = self.by_goal()
+        # one demonstration per goal from here on: the shortest
+        keep = sorted(where.values())
+        eps, src, it = [eps[i] for i in keep], [src[i] for i in keep], [it[i] for i in keep]
+        where = {goal_key(e.goal): j for j, e in enumerate(eps)}
+        added = replaced = kept = 0
+        for j in range(other.n_trajectories):
+            k = goal_key(other.goal[j])
+            e = other.episode(j)
+            if k not in where:
+                where[k] = len(eps)
+                eps.append(e)
+                src.append(other.source[j])
+                it.append(other.iteration[j])
+                added += 1
+            elif e.length < eps[where[k]].length:
+                eps[where[k]] = e
+                src[where[k]] = other.source[j]
+                it[where[k]] = other.iteration[j]
+                replaced += 1
+            else:
+                kept += 1
+        # the tried record
+        rows: dict[tuple, tuple[np.ndarray, int, int]] = {}
+        for t in (other, self):  # self's failure records take precedence
+            for g, ln, rs in zip(t.tried_goal, t.tried_length, t.tried_reason):
+                rows[goal_key(g)] = (g, int(ln), int(rs))
+        order = list(dict.fromkeys([goal_key(g) for g in self.tried_goal] + [goal_key(g) for g in other.tried_goal]))
+        for k in where:  # demonstrations of goals nobody listed as tried
+            if k not in rows:
+                order.append(k)
+        tg, ts, tl, tr = [], [], [], []
+        for k in order:
+            if k in where:
+                e = eps[where[k]]
+                tg.append(e.goal), ts.append(True), tl.append(e.length), tr.append(REASON_CODE["success"])
+            else:
+                g, ln, rs = rows[k]
+                tg.append(g), ts.append(False), tl.append(ln), tr.append(rs)
+        merged = DemoSet(
+            **_pack(eps, src, it),
+            tried_goal=np.array(tg).reshape(-1, 3), tried_success=np.array(ts, bool),
+            tried_length=np.array(tl, np.int64), tried_reason=np.array(tr, np.int8), meta=self.meta,
+        )  # fmt: skip
+        return merged, {"added": added, "replaced": replaced, "kept": kept}
+
+    def merge_episodes(
+        self, episodes: Sequence[Episode], *, source: str = "policy", iteration: int = 0
+    ) -> tuple["DemoSet", dict[str, int]]:
+        """:meth:`merge` the successful ``episodes`` (e.g. a policy rolled out on every grid goal).
+
+        This is one IRPO refinement step: a goal's demonstration is replaced by a shorter
+        successful rollout, or the rollout is added where the goal had none.
+        """
+        return self.merge(DemoSet.from_episodes([e for e in episodes if e.success], source=source, iteration=iteration))
+
+    def with_meta(self, **info: Any) -> "DemoSet":
+        """The same arrays with ``meta`` updated."""
+        return DemoSet(**self.arrays(), meta={**self.meta, **info})
+
+    # ------------------------------------------------------------------ learning views
+    def to_trajectories(self, *, with_rewards: bool = False) -> list:
+        """imitation trajectories: ``obs`` = :func:`encode_observation` ``(T+1, 19)``, ``acts (T, 4)``.
+
+        With ``with_rewards``, ``TrajectoryWithRew`` with the env's reward of a successful episode
+        (-1 per step, 0 on the last).
+        """
+        from imitation.data.types import Trajectory, TrajectoryWithRew
+
+        from gcpo.envs.encoding import encode_observation
+
+        feats = encode_observation({"observation": self.obs_observation, "desired_goal": self.obs_desired_goal})
+        out = []
+        for i in range(self.n_trajectories):
+            obs = feats[self.obs_slice(i)]
+            acts = np.array(self.acts(i))
+            if with_rewards:
+                rews = -np.ones(len(acts), np.float32)
+                rews[-1] = 0.0
+                out.append(TrajectoryWithRew(obs=obs, acts=acts, infos=None, terminal=True, rews=rews))
+            else:
+                out.append(Trajectory(obs=obs, acts=acts, infos=None, terminal=True))
+        return out
+
+    def to_transitions(self):
+        """All trajectories flattened into imitation ``Transitions`` (for BC)."""
+        from imitation.data.rollout import flatten_trajectories
+
+        return flatten_trajectories(self.to_trajectories())
+
+    # ------------------------------------------------------------------ statistics
+    def smoothness(self, fs: float = 10.0) -> np.ndarray:
+        """:func:`control_smoothness` of every trajectory ``(N,)``."""
+        return np.array([control_smoothness(self.acts(i), fs) for i in range(self.n_trajectories)], np.float64)
+
+    def summary(self) -> dict[str, Any]:
+        """Counts, coverage and quality (I_l: length, I_s: :func:`control_smoothness`)."""
+        n = self.n_trajectories
+        g = int(self.tried_goal.shape[0])
+        succ = int(self.tried_success.sum())
+        sm = self.smoothness()
+        reasons = {r: int(np.sum(self.tried_reason[~self.tried_success] == c)) for c, r in enumerate(REASONS)}
+        return {
+            "n_trajectories": n,
+            "n_transitions": int(self.actions.shape[0]),
+            "goals_tried": g,
+            "successes": succ,
+            "coverage_pct": 100.0 * succ / g if g else 0.0,
+            "length_mean": float(self.length.mean()) if n else 0.0,
+            "length_std": float(self.length.std()) if n else 0.0,
+            "smoothness_mean": float(sm.mean()) if n else 0.0,
+            "smoothness_std": float(sm.std()) if n else 0.0,
+            "by_source": {s: int(np.sum(self.source == c)) for c, s in enumerate(SOURCES)},
+            "failure_reasons": {r: c for r, c in reasons.items() if c},
+        }
+
+    # ------------------------------------------------------------------ files
+    def save(self, path: str | Path) -> Path:
+        """Write the set to directory ``path`` atomically (temp dir next to it, then rename)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        for stale in path.parent.glob(f".{path.name}.tmp-*"):  # left by a killed save
+            shutil.rmtree(stale, ignore_errors=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+        try:
+            write_npz(tmp / "demos.npz", self.arrays())
+            meta = {
+                "format": FORMAT,
+                "version": VERSION,
+                "content_hash": self.content_hash(),
+                "arrays": {k: {"dtype": v.dtype.str, "shape": list(v.shape)} for k, v in self.arrays().items()},
+                "codes": {"source": list(SOURCES), "tried_reason": list(REASONS)},
+                "summary": self.summary(),
+                "info": self.meta,
+            }
+            with open(tmp / "meta.json", "w") as fh:
+                json.dump(meta, fh, indent=2, sort_keys=True, default=_json_default)
+                fh.write("\n")
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.chmod(tmp, 0o755)
+            if path.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-old-", dir=path.parent))
+                os.replace(path, old / path.name)
+                os.replace(tmp, path)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(tmp, path)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "DemoSet":
+        """Read a set written by :meth:`save`; refuse one that is incomplete or altered."""
+        path = Path(path)
+        meta_path, npz_path = path / "meta.json", path / "demos.npz"
+        if not meta_path.exists() or not npz_path.exists():
+            raise FileNotFoundError(f"{path} is not a demonstration set (needs demos.npz and meta.json)")
+        meta = json.loads(meta_path.read_text())
+        if meta.get("format") != FORMAT or meta.get("version") != VERSION:
+            raise ValueError(f"{path}: format {meta.get('format')!r} v{meta.get('version')} is not {FORMAT} v{VERSION}")
+        arrays = read_npz(npz_path)
+        missing = [n for n in ARRAY_NAMES if n not in arrays]
+        if missing:
+            raise ValueError(f"{path}/demos.npz lacks arrays {missing}")
+        for n in ARRAY_NAMES:
+            if arrays[n].dtype.str != _DTYPES[n]:
+                raise ValueError(f"{path}/demos.npz: {n} has dtype {arrays[n].dtype.str}, expected {_DTYPES[n]}")
+        ds = cls(**{n: arrays[n] for n in ARRAY_NAMES}, meta=meta.get("info") or {})
+        if ds.content_hash() != meta.get("content_hash"):
+            raise ValueError(f"{path}: the arrays do not match the content_hash in meta.json (altered or incomplete)")
+        return ds
+
+
+# ---------------------------------------------------------------------------- helpers
+def _pack(episodes: Sequence[Episode], source: Sequence[int], iteration: Sequence[int]) -> dict[str, np.ndarray]:
+    n = len(episodes)
+    lengths = np.array([e.length for e in episodes], np.int64)
+    offsets = np.zeros(n + 1, np.int64)
+    np.cumsum(lengths + 1, out=offsets[1:])
+
+    def cat(name: str, width: int) -> np.ndarray:
+        return np.concatenate([getattr(e, name) for e in episodes]) if n else np.zeros((0, width), np.float32)
+
+    return {
+        "goal": np.array([e.goal for e in episodes], np.float64).reshape(n, 3),
+        "length": lengths,
+        "success": np.ones(n, bool),
+        "source": np.asarray(source, np.int8).reshape(n),
+        "iteration": np.asarray(iteration, np.int64).reshape(n),
+        "offsets": offsets,
+        "obs_observation": cat("observation", 8),
+        "obs_achieved_goal": cat("achieved_goal", 3),
+        "obs_desired_goal": cat("desired_goal", 3),
+        "actions": cat("actions", 4),
+    }
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    return repr(o)
+

@@ -1,0 +1,199 @@
+"""IRPO-style demonstration refinement (Gong et al., ICML 2024): D^0 -> D^1 -> ... -> D^K.
+
+Iteration k:
+
+1. behavioural cloning on D^{k-1} (:func:`gcpo.pipeline.pretrain_bc`);
+2. value warm-up with the policy frozen (:func:`gcpo.pipeline.warmup_value`);
+3. KL-regularised PPO against the BC policy, goals uniform on the desired space
+   (:func:`gcpo.pipeline.train_gcpo`, variant ``gcpo_no_curriculum``);
+4. a deterministic rollout of the trained policy on **every grid goal, with the goal pinned**
+   through ``reset(options={"goal": g})`` (:func:`gcpo.demos.collect.collect`, all cores);
+5. per goal, the policy's trajectory replaces the demonstration when it succeeds and is
+   shorter, and is added when the goal had none (:meth:`DemoSet.merge`) — so no goal's
+   demonstration ever gets longer and no goal is dropped;
+6. chi-mirror augmentation (:func:`gcpo.demos.mirror.mirror_demos`) -> D^k.
+
+The learner code is the pipeline's own (no fork). Everything is resumable: each step of an
+iteration writes its result atomically under ``work_dir``; a rerun skips finished steps,
+finished grid chunks and finished iterations. Nothing under ``work_dir`` is a DVC output.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from gcpo.config import (
+    BCParams,
+    CollectParams,
+    CurriculumParams,
+    EnvParams,
+    RefineParams,
+    TrainParams,
+    WarmupParams,
+    make_grid,
+    to_dict,
+)
+from gcpo.demos.dataset import DemoSet
+
+
+@dataclass(frozen=True)
+class IterationResult:
+    """What one refinement iteration produced."""
+
+    k: int
+    demos: DemoSet
+    metrics: dict[str, Any]
+
+
+def refine_key(d0: DemoSet, refine: RefineParams, collect: CollectParams, env: EnvParams) -> str:
+    """A hash of everything that determines the refined sets (names the resume directory)."""
+    doc = {
+        "d0": d0.content_hash(),
+        "refine": to_dict(refine),
+        "collect": to_dict(collect),
+        "env": to_dict(env),
+        "version": 1,
+    }
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def iteration_params(refine: RefineParams, env: EnvParams) -> tuple[BCParams, WarmupParams, TrainParams]:
+    """The learner's parameter sections for one IRPO iteration."""
+    bc = BCParams(epochs=refine.bc_epochs, batch_size=refine.bc_batch_size, eval_goals=0)
+    warm = WarmupParams(
+        max_steps=refine.warmup_steps, n_envs=refine.ppo.n_envs, log_std=refine.ppo.log_std,
+        reward_scale=refine.ppo.reward_scale,
+    )
+    # no curriculum: goals uniform on the desired space; one evaluation at the start and the end
+    cur = CurriculumParams(sampler="none", n_eval_goals=32, eval_freq=max(1, refine.ppo.total_steps))
+    return bc, warm, TrainParams(ppo=refine.ppo, curriculum=cur)
+
+
+def _done(path: Path) -> bool:
+    return path.exists()
+
+
+def refine_demos(
+    d0: DemoSet,
+    *,
+    refine: RefineParams,
+    collect_params: CollectParams,
+    env: EnvParams,
+    work_dir: str | Path,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> list[IterationResult]:
+    """Run K refinement iterations from ``d0``; return D^1..D^K with per-iteration metrics."""
+    from gcpo import pipeline as pl
+    from gcpo.demos.collect import collect
+    from gcpo.demos.mirror import mirror_demos
+
+    work = Path(work_dir)
+    work.mkdir(parents=True, exist_ok=True)
+    bc_p, warm_p, train_p = iteration_params(refine, env)
+    grid = make_grid(collect_params.grid)
+    rollout_env = {
+        "goal_space": collect_params.goal_space,
+        "reward_type": collect_params.reward_type,
+        "max_episode_steps": collect_params.max_episode_steps,
+        "delta": env.delta,
+        "n_r": env.n_r,
+    }
+    prev = d0
+    prev_dir = work / "d0"
+    if not _done(prev_dir / "demos.npz"):
+        d0.save(prev_dir)
+    results: list[IterationResult] = []
+    for k in range(1, refine.iterations + 1):
+        it = work / f"iter_{k}"
+        final = it / f"d{k}"
+        if _done(final / "demos.npz") and _done(it / "metrics.json"):
+            log(f"refine_demos: iteration {k} already finished, reusing {final}")
+            dk = DemoSet.load(final)
+            results.append(IterationResult(k, dk, json.loads((it / "metrics.json").read_text())))
+            prev, prev_dir = dk, final
+            continue
+        t0 = time.perf_counter()
+        rep = refine.seed  # one learner replicate per iteration
+        if not _done(it / "bc" / "policy.pt"):
+            log(f"refine_demos: iteration {k}: BC on {prev.n_trajectories} demonstrations")
+            tmp = pl.atomic_dir(it / "bc")
+            pl.pretrain_bc(demos_dir=str(prev_dir), p=bc_p, env=env, replicate=rep, out_dir=str(tmp))
+            pl.commit_dir(tmp, it / "bc")
+        if not _done(it / "warmup" / "model.zip"):
+            log(f"refine_demos: iteration {k}: value warm-up")
+            tmp = pl.atomic_dir(it / "warmup")
+            pl.warmup_value(bc_dir=str(it / "bc"), p=warm_p, env=env, replicate=rep, out_dir=str(tmp))
+            pl.commit_dir(tmp, it / "warmup")
+        if not _done(it / "ppo" / "final_policy.pt"):
+            log(f"refine_demos: iteration {k}: KL-PPO for {train_p.ppo.total_steps} steps")
+            tmp = pl.atomic_dir(it / "ppo")
+            pl.train_gcpo(
+                variant="gcpo_no_curriculum", init_dir=str(it / "warmup"), p=train_p, env=env, replicate=rep,
+                out_dir=str(tmp), stage="refine_demos",
+            )
+            pl.commit_dir(tmp, it / "ppo")
+        log(f"refine_demos: iteration {k}: rolling the policy out on {len(grid)} grid goals")
+        episodes = collect(
+            grid, ("policy", str(it / "ppo" / "final_policy.pt")), env_kwargs=rollout_env,
+            seed=refine.seed + k, n_workers=refine.n_workers, chunk_size=refine.chunk_size,
+            resume_dir=it / "rollout_chunks", progress=progress, desc=f"refine_demos rollout {k}",
+        )
+        policy_set = DemoSet.from_episodes(episodes, source="policy", iteration=k)
+        merged, merge_stats = prev.merge(policy_set)
+        mirror_stats = None
+        if refine.mirror:
+            merged, mirror_stats = mirror_demos(merged, env_kwargs=rollout_env, seed=refine.seed + k, n_workers=refine.n_workers)
+        summ = merged.summary()
+        ppo_metrics = json.loads((it / "ppo" / "metrics.json").read_text())
+        metrics = {
+            "iteration": k,
+            "n_trajectories": summ["n_trajectories"],
+            "coverage_pct": 100.0 * merged.n_trajectories / len(grid),
+            "length_mean": summ["length_mean"],
+            "length_std": summ["length_std"],
+            "smoothness_mean": summ["smoothness_mean"],
+            "smoothness_std": summ["smoothness_std"],
+            "policy_successes": int(policy_set.n_trajectories),
+            "policy_success_pct": 100.0 * policy_set.n_trajectories / len(grid),
+            "replaced": int(merge_stats["replaced"]),
+            "added": int(merge_stats["added"]),
+            "mirror_added": int(mirror_stats.added) if mirror_stats else 0,
+            "mirror_replaced": int(mirror_stats.replaced) if mirror_stats else 0,
+            "ppo_final_eval_success_rate": ppo_metrics.get("final_eval_success_rate"),
+            "time_s": round(time.perf_counter() - t0, 1),
+        }
+        merged = merged.with_meta(stage="refine_demos", iteration=k, metrics=metrics)
+        merged.save(final)
+        pl.write_json(it / "metrics.json", metrics)
+        log(
+            f"refine_demos: D^{k}: {metrics['n_trajectories']} trajectories ({metrics['coverage_pct']:.1f} % of the grid), "
+            f"length {metrics['length_mean']:.1f}; {metrics['replaced']} replaced, {metrics['added']} added"
+        )
+        results.append(IterationResult(k, merged, metrics))
+        prev, prev_dir = merged, final
+    return results
+
+
+def d0_metrics(d0: DemoSet, n_grid: int) -> dict[str, Any]:
+    s = d0.summary()
+    return {
+        "iteration": 0,
+        "n_trajectories": s["n_trajectories"],
+        "coverage_pct": 100.0 * d0.n_trajectories / max(1, n_grid),
+        "length_mean": s["length_mean"],
+        "length_std": s["length_std"],
+        "smoothness_mean": s["smoothness_mean"],
+        "smoothness_std": s["smoothness_std"],
+        "replaced": 0,
+        "added": 0,
+    }
+
+

@@ -1,0 +1,99 @@
+"""The whole DVC pipeline, end to end, on a tiny params override in a temporary git repo."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tests.tiny_params import tiny_params
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:
+    p = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=1200)
+    out = p.stdout + p.stderr
+    assert p.returncode == 0, f"{' '.join(cmd)} failed:\n{out[-4000:]}"
+    return out
+
+
+def _ran(output: str) -> set[str]:
+    return set(re.findall(r"Running stage '([^']+)'", output))
+
+
+@pytest.fixture(scope="module")
+def repo(tmp_path_factory) -> tuple[Path, dict[str, str]]:
+    d = tmp_path_factory.mktemp("pipeline")
+    for name in ("dvc.yaml", "pyproject.toml", ".gitignore"):
+        shutil.copy(ROOT / name, d / name)
+    for name in ("stages", "gcpo", "benchmarks"):
+        shutil.copytree(ROOT / name, d / name, ignore=shutil.ignore_patterns("__pycache__"))
+    params = tiny_params(yaml.safe_load((ROOT / "params.yaml").read_text()))
+    (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    env = dict(os.environ, DVC_NO_ANALYTICS="1", PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    for cmd in (["git", "init", "-q"], ["git", "config", "user.email", "ci@gcpo"], ["git", "config", "user.name", "ci"],
+                ["dvc", "init", "-q"], ["git", "add", "-A"], ["git", "commit", "-qm", "init"]):  # fmt: skip
+        _run(cmd, d, env)
+    return d, env
+
+
+@pytest.mark.slow
+def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo):
+    d, env = repo
+    first = _run(["dvc", "repro"], d, env)
+    stages = set(yaml.safe_load((d / "dvc.lock").read_text())["stages"])
+    assert _ran(first) == stages, first[-3000:]
+    assert {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value", "train_gcpo@gcpo", "evaluate@gcpo", "report"} <= stages
+    # artifacts a user looks at
+    assert (d / "data/demos/d0/demos.npz").exists() and (d / "data/demos/refined/d1/demos.npz").exists()
+    for m in ("bc", "gcpo", "gcpo_no_curriculum", "gcpo_no_pretrain", "sac_her_mega"):
+        ev = json.loads((d / f"metrics/evaluate/{m}.json").read_text())
+        assert 0.0 <= ev["success_rate_nmr"] <= ev["success_rate_mr"] <= 1.0
+    assert "| D_E^0 | GCPO |" in (d / "reports/results.md").read_text()
+    assert (d / "plots/train_gcpo/gcpo/success.png").stat().st_size > 0
+    _run(["git", "add", "-A"], d, env)
+    _run(["git", "commit", "-qm", "first run"], d, env)
+    assert "up to date" in _run(["dvc", "status"], d, env).lower()
+
+    # one curriculum key changes: only GCPO training (all variants that read it) and what follows
+    params = yaml.safe_load((d / "params.yaml").read_text())
+    params["train_gcpo"]["curriculum"]["kappa"] = 0.99
+    (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    status = _run(["dvc", "status"], d, env)
+    assert "train_gcpo@gcpo" in status and "collect_demos" not in status
+    second = _ran(_run(["dvc", "repro"], d, env))
+    assert second, "nothing re-ran"
+    assert all(s.startswith(("train_gcpo", "evaluate@", "report")) for s in second), second
+    assert not second & {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value", "train_sac_her_mega", "evaluate@bc", "evaluate@sac_her_mega"}
+    assert {"train_gcpo@gcpo", "evaluate@gcpo"} <= second
+
+    # the demonstration fraction re-runs from pretrain_bc on, never the demonstration stages
+    params["pretrain_bc"]["fraction"] = 0.5
+    (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    third = _ran(_run(["dvc", "repro"], d, env))
+    assert "pretrain_bc" in third and not third & {"collect_demos", "refine_demos"}
+
+
+@pytest.mark.slow
+def test_bad_param_stops_stage_with_one_line(repo):
+    d, env = repo
+    params = yaml.safe_load((d / "params.yaml").read_text())
+    params["train_gcpo"]["curriculum"]["kappa"] = 1.5
+    bad = d / "bad.yaml"
+    bad.write_text(yaml.safe_dump(params, sort_keys=False))
+    p = subprocess.run(
+        [sys.executable, "stages/train_gcpo.py", "--variant", "gcpo", "--params", str(bad), "--init", "models/warmup",
+         "--out", "models/x", "--metrics", "metrics/x.json", "--plots", "plots/x"],
+        cwd=d, env=env, capture_output=True, text=True,
+    )  # fmt: skip
+    assert p.returncode == 2
+    assert p.stderr.strip() == "error: train_gcpo.curriculum.kappa = 1.5 is out of range; allowed: > 0.0 and <= 1.0"
+    assert not (d / "models/x").exists()
