@@ -85,7 +85,17 @@ def _spec_fingerprint(spec: ControllerSpec) -> Any:
     if spec[0] == "policy":
         p = Path(spec[1])
         return ["policy", _file_sha256(p) if p.exists() else f"missing:{p}"]
-    return [spec[0], spec[1], dict(spec[2]) if len(spec) > 2 and spec[2] else {}]
+    out = [spec[0], spec[1], dict(spec[2]) if len(spec) > 2 and spec[2] else {}]
+    if spec[0] == "import":  # the factory's module source is part of what determines the result
+        import importlib.util
+
+        try:
+            found = importlib.util.find_spec(spec[1].partition(":")[0])
+        except (ImportError, ValueError):
+            found = None
+        origin = getattr(found, "origin", None)
+        out.append(_file_sha256(Path(origin)) if origin and Path(origin).is_file() else "unknown")
+    return out
 
 
 def collection_key(
