@@ -13,7 +13,7 @@ env:                      # the task that learning stages train and evaluate on 
 
 collect_demos:            # PID demonstrations D^0 on a goal grid (paper appendix A.5)
   seed: 0
-  demonstrator: energy    # classic | energy
+  demonstrator: classic   # classic (the paper's D_E^0 regime: ~45% of hard goals) | energy (~100%)
   goal_space: hard
   reward_type: NMR
   max_episode_steps: 1200
@@ -28,11 +28,11 @@ collect_demos:            # PID demonstrations D^0 on a goal grid (paper appendi
 refine_demos:             # IRPO: D^0 -> D^1 -> ... -> D^K
   seed: 0
   iterations: 1
-  bc_epochs: 30
+  bc_epochs: 20
   bc_batch_size: 2048
-  warmup_steps: 100000
+  warmup_steps: 60000
   ppo:
-    total_steps: 1000000
+    total_steps: 500000
     n_envs: 16
     n_steps: 256
     batch_size: 1024
@@ -70,7 +70,7 @@ warmup_value:             # value net on online rollouts, policy frozen (appendi
 
 train_gcpo:               # KL-regularised PPO + online self-curriculum (Algorithm 1)
   ppo:
-    total_steps: 2000000
+    total_steps: 2500000
     n_envs: 16
     n_steps: 256
     batch_size: 1024
@@ -96,7 +96,7 @@ train_gcpo:               # KL-regularised PPO + online self-curriculum (Algorit
     reg_covar: 0.001
 
 train_sac_her_mega:       # the off-policy baseline: SAC + HER (Markovian reward) + MEGA goals
-  total_steps: 150000
+  total_steps: 100000
   n_envs: 4
   learning_starts: 5000
   batch_size: 512

@@ -13,6 +13,7 @@ from gcpo.config import (
     TrainParams,
     WarmupParams,
     load_section,
+    load_seeds,
     make_grid,
     parse,
     read_params,
@@ -30,10 +31,21 @@ SECTIONS = [
 ]
 
 
+@pytest.mark.parametrize("path", ["params.yaml", "profiles/paper.yaml"])
 @pytest.mark.parametrize("cls, name", SECTIONS)
-def test_shipped_params_validate(cls, name):
-    obj = load_section(cls, name, "params.yaml")
+def test_shipped_params_validate(cls, name, path):
+    obj = load_section(cls, name, path)
     assert isinstance(obj, cls)
+
+
+def test_paper_profile_is_the_papers_setting():
+    raw = read_params("profiles/paper.yaml")
+    assert len(make_grid(load_section(CollectParams, "collect_demos", params=raw).grid)) == 50_715
+    assert load_seeds(params=raw) == [0, 1, 2, 3, 4]
+    assert load_section(RefineParams, "refine_demos", params=raw).iterations == 3
+    ppo = load_section(TrainParams, "train_gcpo", params=raw).ppo
+    assert (ppo.total_steps, ppo.batch_size, ppo.lr) == (200_000_000, 4096, 1e-4)
+    assert set(raw) == set(read_params("params.yaml")), "the profile must hold every section"
 
 
 def test_shipped_params_have_no_extra_sections():

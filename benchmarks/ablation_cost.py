@@ -1,0 +1,98 @@
+"""What an ablation costs: a full ``dvc repro`` against the N/kappa re-run that follows it.
+
+    python benchmarks/ablation_cost.py [--tiny] [--keep DIR]
+
+Copies the project into a temporary git repo (``--keep DIR`` to choose it and leave it), runs
+``dvc repro`` on ``params.yaml`` (``--tiny``: on the tests' tiny override,
+``tests/tiny_params.py``, a few minutes), commits, then changes ``train_gcpo.curriculum.n_eval_goals``
+and ``train_gcpo.curriculum.kappa`` (the paper's Table 3 axes) and runs ``dvc repro`` again.
+Prints JSON: the wall time of each, their ratio, the stages each ran, and whether the re-run
+skipped every stage upstream of ``train_gcpo`` (it must).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+UPSTREAM = {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value"}
+
+
+def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:
+    p = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
+    out = p.stdout + p.stderr
+    if p.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed:\n{out[-4000:]}")
+    return out
+
+
+def _timed_repro(d: Path, env: dict[str, str]) -> tuple[float, list[str]]:
+    t = time.perf_counter()
+    out = _run(["dvc", "repro"], d, env)
+    return time.perf_counter() - t, sorted(set(re.findall(r"Running stage '([^']+)'", out)))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--tiny", action="store_true", help="use the tests' tiny params override")
+    ap.add_argument("--keep", type=Path, default=None, help="build the repo here and keep it")
+    a = ap.parse_args(argv)
+
+    d = a.keep or Path(tempfile.mkdtemp(prefix="gcpo-ablation-"))
+    d.mkdir(parents=True, exist_ok=True)
+    for name in ("dvc.yaml", "pyproject.toml", ".gitignore"):
+        shutil.copy(ROOT / name, d / name)
+    for name in ("stages", "gcpo"):
+        shutil.copytree(ROOT / name, d / name, ignore=shutil.ignore_patterns("__pycache__"), dirs_exist_ok=True)
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    if a.tiny:
+        from tests.tiny_params import tiny_params
+
+        params = tiny_params(params)
+    (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    env = dict(os.environ, DVC_NO_ANALYTICS="1", PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    for cmd in (["git", "init", "-q"], ["git", "config", "user.email", "bench@gcpo"], ["git", "config", "user.name", "bench"],
+                ["dvc", "init", "-q", "-f"], ["git", "add", "-A"], ["git", "commit", "-qm", "init"]):  # fmt: skip
+        _run(cmd, d, env)
+
+    full_s, full_stages = _timed_repro(d, env)
+    _run(["git", "add", "-A"], d, env)
+    _run(["git", "commit", "-qm", "full run"], d, env)
+
+    cur = params["train_gcpo"]["curriculum"]
+    cur["n_eval_goals"] = int(cur["n_eval_goals"]) * 3
+    cur["kappa"] = 0.99 if float(cur["kappa"]) != 0.99 else 0.9
+    (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    re_s, re_stages = _timed_repro(d, env)
+
+    result = {
+        "profile": "tiny" if a.tiny else "params.yaml",
+        "repo": str(d),
+        "full_repro_s": round(full_s, 1),
+        "ablation_rerun_s": round(re_s, 1),
+        "rerun_over_full": round(re_s / full_s, 3),
+        "ablation": {"train_gcpo.curriculum.n_eval_goals": cur["n_eval_goals"], "train_gcpo.curriculum.kappa": cur["kappa"]},
+        "full_stages": full_stages,
+        "rerun_stages": re_stages,
+        "rerun_skipped_upstream": not (set(re_stages) & UPSTREAM),
+    }
+    print(json.dumps(result, indent=2))
+    if a.keep is None:
+        shutil.rmtree(d, ignore_errors=True)
+    return 0 if result["rerun_skipped_upstream"] else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,121 @@
+# The paper's setting (its Tables 4 and 6): the 50,715-goal demonstration grid, three IRPO
+# iterations (D_E^0..D_E^3), 300 BC epochs at batch 4096, PPO at lr 1e-4 / batch 4096 /
+# n_steps 2048 / 64 envs for 2e8 steps, 5 seeds. For a large machine (days on 2 cores):
+#     cp profiles/paper.yaml params.yaml && dvc repro
+seeds:
+- 0
+- 1
+- 2
+- 3
+- 4
+env:
+  goal_space: hard
+  reward_type: NMR
+  delta: 0.058
+  n_r: 10
+  max_episode_steps: 400
+  gamma: 0.995
+collect_demos:
+  seed: 0
+  demonstrator: classic
+  goal_space: hard
+  reward_type: NMR
+  max_episode_steps: 1200
+  grid:
+    v:
+    - 100
+    - 300
+    - 10
+    mu:
+    - -85
+    - 85
+    - 5
+    chi:
+    - -170
+    - 170
+    - 5
+  mirror: true
+  n_workers: 0
+  chunk_size: 128
+refine_demos:
+  seed: 0
+  iterations: 3
+  bc_epochs: 300
+  bc_batch_size: 4096
+  warmup_steps: 1000000
+  ppo:
+    total_steps: 50000000
+    n_envs: 64
+    n_steps: 2048
+    batch_size: 4096
+    n_epochs: 5
+    lr: 0.0001
+    kl_coef: 0.001
+    log_std: -1.6
+    reward_scale: 0.01
+  mirror: true
+  n_workers: 0
+  chunk_size: 128
+pretrain_bc:
+  demos: 0
+  fraction: 1.0
+  batch_size: 4096
+  epochs: 300
+  lr: 0.001
+  ent_weight: 0.01
+  l2_weight: 0.0
+  val_fraction: 0.1
+  eval_goals: 1000
+warmup_value:
+  max_steps: 2000000
+  lr: 0.001
+  patience: 3
+  min_delta: 0.005
+  n_envs: 64
+  n_steps: 2048
+  batch_size: 4096
+  n_epochs: 5
+  log_std: -1.6
+  reward_scale: 0.01
+train_gcpo:
+  ppo:
+    total_steps: 200000000
+    n_envs: 64
+    n_steps: 2048
+    batch_size: 4096
+    n_epochs: 5
+    lr: 0.0001
+    gamma: 0.995
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    vf_coef: 0.5
+    max_grad_norm: 0.5
+    kl_coef: 0.001
+    log_std: -1.6
+    reward_scale: 0.01
+  curriculum:
+    sampler: mega
+    n_eval_goals: 32
+    eval_freq: 1000000
+    kappa: 0.9
+    n_components: 3
+    min_goals: 10
+    n_candidates: 20
+    reg_covar: 0.001
+train_sac_her_mega:
+  total_steps: 10000000
+  n_envs: 16
+  learning_starts: 5000
+  batch_size: 512
+  train_freq: 4
+  gradient_steps: 1
+  lr: 0.0003
+  gamma: 0.995
+  n_sampled_goal: 4
+  refit_every: 5000
+  n_candidates: 20
+evaluate:
+  seed: 12345
+  n_goals: 1000
+  n_envs: 16
