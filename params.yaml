@@ -49,7 +49,7 @@ pretrain_bc:              # imitation's BC (paper Table 6a)
   demos: 0                # which D^k (0 = the PID's)
   fraction: 1.0           # 0.1 / 0.5 / 1.0 ablation
   batch_size: 2048
-  epochs: 40
+  epochs: 30
   lr: 0.001
   ent_weight: 0.01
   l2_weight: 0.0

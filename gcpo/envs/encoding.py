@@ -26,6 +26,7 @@ demonstrations, so BC and PPO see identical inputs.
 
 from __future__ import annotations
 
+import math
 from typing import Mapping
 
 import gymnasium as gym
@@ -36,10 +37,34 @@ N_FEATURES = 19
 """length of the encoded observation"""
 
 
+def _encode_one(s: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """:func:`encode_observation` for one observation, in scalar math (the per-step hot path)."""
+    phi, theta, psi, v, mu, chi, p, h = s.tolist()
+    vg, mug, chig = g.tolist()
+    r = math.pi / 180.0
+    dchi = (chig - chi + 180.0) % 360.0 - 180.0
+    return np.array(
+        [
+            math.sin(phi * r), math.cos(phi * r), theta / 90.0, math.sin(psi * r), math.cos(psi * r),
+            (v - 200.0) / 100.0, mu / 90.0, math.sin(chi * r), math.cos(chi * r),
+            min(max(p / 300.0, -3.0), 3.0), (h - 5000.0) / 5000.0, (vg - 200.0) / 100.0, mug / 90.0,
+            math.sin(chig * r), math.cos(chig * r), (vg - v) / 100.0, (mug - mu) / 90.0, dchi / 180.0,
+            abs(dchi) / 180.0,
+        ],
+        dtype=np.float32,
+    )  # fmt: skip
+
+
 def encode_observation(obs: Mapping[str, np.ndarray]) -> np.ndarray:
-    """Encode a (batch of) dict observation(s) into float32 features ``(..., 19)``."""
+    """Encode a (batch of) dict observation(s) into float32 features ``(..., 19)``.
+
+    One observation takes a scalar fast path; it gives the same float32 features as the batched
+    numpy path (tested), so BC on stored batches and PPO stepping one env at a time agree.
+    """
     s = np.asarray(obs["observation"], dtype=np.float64)
     g = np.asarray(obs["desired_goal"], dtype=np.float64)
+    if s.shape == (8,) and g.shape == (3,):
+        return _encode_one(s, g)
     phi, theta, psi, v, mu, chi, p, h = (s[..., i] for i in range(8))
     vg, mug, chig = g[..., 0], g[..., 1], g[..., 2]
     r = np.pi / 180.0

@@ -56,6 +56,26 @@ def set_log_std(policy: ActorCriticPolicy, value: float) -> None:
         policy.log_std.fill_(float(value))
 
 
+class InfoCopyDummyVecEnv(DummyVecEnv):
+    """SB3's ``DummyVecEnv`` with a shallow copy of the step infos instead of a ``deepcopy``.
+
+    The env builds a fresh ``info`` dict at every step (and SB3 adds a fresh terminal
+    observation), so a copy of each dict is as safe as a deep copy; the deep copy cost ~7 % of
+    a KL-PPO training step (profiled on the hard env).
+    """
+
+    def step_wait(self) -> VecEnvStepReturn:  # SB3 2.2.1's step_wait but for the last line
+        for i in range(self.num_envs):
+            obs, self.buf_rews[i], terminated, truncated, self.buf_infos[i] = self.envs[i].step(self.actions[i])
+            self.buf_dones[i] = terminated or truncated
+            self.buf_infos[i]["TimeLimit.truncated"] = truncated and not terminated
+            if self.buf_dones[i]:
+                self.buf_infos[i]["terminal_observation"] = obs
+                obs, self.reset_infos[i] = self.envs[i].reset()
+            self._save_obs(i, obs)
+        return (self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), [dict(i) for i in self.buf_infos])
+
+
 class ScaleReward(VecEnvWrapper):
     """Multiply every reward by ``scale`` (REFERENCE 6: -1 per step is too large for the value net;
     ``0.01`` made the value warm-up work). Episode statistics of an inner ``Monitor`` stay unscaled.
@@ -142,7 +162,7 @@ def make_vec_env(
     if not (isinstance(n_envs, (int, np.integer)) and n_envs >= 1):
         raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
     kwargs = dict(env_kwargs)
-    venv: VecEnv = DummyVecEnv([lambda kw=kwargs: make_env(kw) for _ in range(int(n_envs))])
+    venv: VecEnv = InfoCopyDummyVecEnv([lambda kw=kwargs: make_env(kw) for _ in range(int(n_envs))])
     venv.seed(int(seed))
     if goal_source is not None:
         set_goal_sources(venv, goal_source)

@@ -313,3 +313,20 @@ def test_sim_diverged_ends_episode_not_process():
     # the env recovers on reset
     obs1, _ = env.reset(seed=0)
     assert np.array_equal(obs0["observation"], obs1["observation"])
+
+
+def test_single_observation_fast_path_equals_the_batched_encoding():
+    from gcpo.envs.encoding import encode_observation
+
+    rng = np.random.default_rng(0)
+    n = 5000
+    lo = np.array([-180, -90, -180, 30, -90, -180, -1000, 0], dtype=np.float64)
+    hi = np.array([180, 90, 180, 400, 90, 180, 1000, 20000], dtype=np.float64)
+    obs = {
+        "observation": rng.uniform(lo, hi, size=(n, 8)).astype(np.float32),
+        "desired_goal": rng.uniform([100, -85, -170], [300, 85, 170], size=(n, 3)).astype(np.float32),
+    }
+    batched = encode_observation(obs)
+    single = np.stack([encode_observation({k: v[i] for k, v in obs.items()}) for i in range(n)])
+    assert batched.dtype == single.dtype == np.float32
+    assert np.array_equal(batched, single)
