@@ -7,7 +7,7 @@
 
 stages:
   collect_demos:
-    cmd: python stages/collect_demos.py --params params.yaml --out data/demos/d0 --metrics metrics/collect_demos.json --plots plots/collect_demos --no-progress
+    cmd: python stages/collect_demos.py --params params.yaml --out data/demos/d0 --metrics metrics/collect_demos.json --plots plots/collect_demos
     deps:
       - stages/collect_demos.py
       - gcpo/envs
@@ -34,7 +34,7 @@ stages:
           cache: false
 
   refine_demos:
-    cmd: python stages/refine_demos.py --params params.yaml --d0 data/demos/d0 --out data/demos/refined --metrics metrics/refine_demos.json --plots plots/refine_demos --no-progress
+    cmd: python stages/refine_demos.py --params params.yaml --d0 data/demos/d0 --out data/demos/refined --metrics metrics/refine_demos.json --plots plots/refine_demos
     deps:
       - data/demos/d0
       - stages/refine_demos.py
