@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import re
 import shutil
 import subprocess
 import sys
@@ -25,8 +23,11 @@ from pathlib import Path
 
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from tests.pipeline_repo import ROOT, make_pipeline_repo, stages_ran  # noqa: E402
+from tests.tiny_params import tiny_params  # noqa: E402
+
 UPSTREAM = {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value"}
 
 
@@ -41,7 +42,7 @@ def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:
 def _timed_repro(d: Path, env: dict[str, str]) -> tuple[float, list[str]]:
     t = time.perf_counter()
     out = _run(["dvc", "repro"], d, env)
-    return time.perf_counter() - t, sorted(set(re.findall(r"Running stage '([^']+)'", out)))
+    return time.perf_counter() - t, sorted(stages_ran(out))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,21 +52,10 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
 
     d = a.keep or Path(tempfile.mkdtemp(prefix="gcpo-ablation-"))
-    d.mkdir(parents=True, exist_ok=True)
-    for name in ("dvc.yaml", "pyproject.toml", ".gitignore"):
-        shutil.copy(ROOT / name, d / name)
-    for name in ("stages", "gcpo"):
-        shutil.copytree(ROOT / name, d / name, ignore=shutil.ignore_patterns("__pycache__"), dirs_exist_ok=True)
     params = yaml.safe_load((ROOT / "params.yaml").read_text())
     if a.tiny:
-        from tests.tiny_params import tiny_params
-
         params = tiny_params(params)
-    (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    env = dict(os.environ, DVC_NO_ANALYTICS="1", PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
-    for cmd in (["git", "init", "-q"], ["git", "config", "user.email", "bench@gcpo"], ["git", "config", "user.name", "bench"],
-                ["dvc", "init", "-q", "-f"], ["git", "add", "-A"], ["git", "commit", "-qm", "init"]):  # fmt: skip
-        _run(cmd, d, env)
+    env = make_pipeline_repo(d, params)
 
     full_s, full_stages = _timed_repro(d, env)
     _run(["git", "add", "-A"], d, env)

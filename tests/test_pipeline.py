@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -13,9 +10,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from tests.pipeline_repo import ROOT, make_pipeline_repo, stages_ran
 from tests.tiny_params import tiny_params
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:
@@ -25,24 +21,11 @@ def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:
     return out
 
 
-def _ran(output: str) -> set[str]:
-    return set(re.findall(r"Running stage '([^']+)'", output))
-
-
 @pytest.fixture(scope="module")
 def repo(tmp_path_factory) -> tuple[Path, dict[str, str]]:
     d = tmp_path_factory.mktemp("pipeline")
-    for name in ("dvc.yaml", "pyproject.toml", ".gitignore"):
-        shutil.copy(ROOT / name, d / name)
-    for name in ("stages", "gcpo", "benchmarks"):
-        shutil.copytree(ROOT / name, d / name, ignore=shutil.ignore_patterns("__pycache__"))
     params = tiny_params(yaml.safe_load((ROOT / "params.yaml").read_text()))
-    (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    env = dict(os.environ, DVC_NO_ANALYTICS="1", PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
-    for cmd in (["git", "init", "-q"], ["git", "config", "user.email", "ci@gcpo"], ["git", "config", "user.name", "ci"],
-                ["dvc", "init", "-q"], ["git", "add", "-A"], ["git", "commit", "-qm", "init"]):  # fmt: skip
-        _run(cmd, d, env)
-    return d, env
+    return d, make_pipeline_repo(d, params)
 
 
 @pytest.mark.slow
@@ -50,7 +33,7 @@ def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo):
     d, env = repo
     first = _run(["dvc", "repro"], d, env)
     stages = set(yaml.safe_load((d / "dvc.lock").read_text())["stages"])
-    assert _ran(first) == stages, first[-3000:]
+    assert stages_ran(first) == stages, first[-3000:]
     assert {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value", "train_gcpo@gcpo", "evaluate@gcpo", "report"} <= stages
     # artifacts a user looks at
     assert (d / "data/demos/d0/demos.npz").exists() and (d / "data/demos/refined/d1/demos.npz").exists()
@@ -69,7 +52,7 @@ def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo):
     (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     status = _run(["dvc", "status"], d, env)
     assert "train_gcpo@gcpo" in status and "collect_demos" not in status
-    second = _ran(_run(["dvc", "repro"], d, env))
+    second = stages_ran(_run(["dvc", "repro"], d, env))
     assert second, "nothing re-ran"
     assert all(s.startswith(("train_gcpo", "evaluate@", "report")) for s in second), second
     assert not second & {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value", "train_sac_her_mega", "evaluate@bc", "evaluate@sac_her_mega"}
@@ -78,7 +61,7 @@ def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo):
     # the demonstration fraction re-runs from pretrain_bc on, never the demonstration stages
     params["pretrain_bc"]["fraction"] = 0.5
     (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    third = _ran(_run(["dvc", "repro"], d, env))
+    third = stages_ran(_run(["dvc", "repro"], d, env))
     assert "pretrain_bc" in third and not third & {"collect_demos", "refine_demos"}
 
 

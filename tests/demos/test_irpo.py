@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-from gcpo.config import CollectParams, EnvParams, GridParams, RefineParams, load_section, make_grid, parse
+from gcpo.config import CollectParams, EnvParams, RefineParams, load_section, make_grid
 from gcpo.demos.collect import collect
 from gcpo.demos.dataset import DemoSet, goal_key
 from gcpo.demos.irpo import refine_demos
@@ -27,7 +27,6 @@ GRID = {"v": [150, 250, 50], "mu": [-10, 10, 10], "chi": [-30, 30, 15]}  # 45 ea
 def _params(grid=GRID, chunk_size=4) -> dict:
     raw = tiny_params(yaml.safe_load((ROOT / "params.yaml").read_text()))
     raw["collect_demos"]["grid"] = grid
-    raw["collect_demos"]["mirror"] = False
     raw["refine_demos"]["chunk_size"] = chunk_size
     return raw
 
@@ -41,10 +40,8 @@ def _sections(raw):
 
 
 def _d0(collect_p: CollectParams) -> DemoSet:
-    env_kw = {"goal_space": collect_p.goal_space, "reward_type": collect_p.reward_type,
-              "max_episode_steps": collect_p.max_episode_steps}  # fmt: skip
     # the classic PID with a cap that leaves some goals unreached, so that the policy can add goals
-    env_kw["max_episode_steps"] = 60
+    env_kw = {"goal_space": collect_p.goal_space, "reward_type": collect_p.reward_type, "max_episode_steps": 60}
     eps = collect(make_grid(collect_p.grid), ("pid", "classic"), env_kwargs=env_kw, seed=0, n_workers=1,
                   chunk_size=8, progress=False)  # fmt: skip
     return DemoSet.from_episodes(eps, source="pid", iteration=0)
@@ -79,7 +76,7 @@ def test_one_iteration_never_lengthens_never_drops_and_every_new_trajectory_repl
     assert again.demos.content_hash() == d1.content_hash()
 
 
-def _stage(d: Path, cache: str, out: str) -> list[str]:
+def _stage(cache: str, out: str) -> list[str]:
     return [sys.executable, str(ROOT / "stages/refine_demos.py"), "--params", "params.yaml", "--d0", "d0",
             "--out", out, "--metrics", f"{out}.json", "--plots", f"{out}_plots", "--cache", cache, "--no-progress"]  # fmt: skip
 
@@ -93,9 +90,9 @@ def test_killed_mid_rollout_resumes_to_the_same_refined_set(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
 
     # uninterrupted
-    subprocess.run(_stage(tmp_path, "cache_a", "ref_a"), cwd=tmp_path, env=env, check=True, capture_output=True)
+    subprocess.run(_stage("cache_a", "ref_a"), cwd=tmp_path, env=env, check=True, capture_output=True)
     # killed once the grid rollout has written some, not all, of its chunks
-    p = subprocess.Popen(_stage(tmp_path, "cache_b", "ref_b"), cwd=tmp_path, env=env, start_new_session=True,
+    p = subprocess.Popen(_stage("cache_b", "ref_b"), cwd=tmp_path, env=env, start_new_session=True,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
     n_chunks = -(-125 // 3)
     deadline = time.time() + 600
@@ -109,7 +106,7 @@ def test_killed_mid_rollout_resumes_to_the_same_refined_set(tmp_path):
     p.wait()
     assert 3 <= len(chunks) < n_chunks, f"the kill missed the rollout ({len(chunks)} chunks)"
     assert not (tmp_path / "ref_b").exists(), "a killed run must leave no output"
-    rerun = subprocess.run(_stage(tmp_path, "cache_b", "ref_b"), cwd=tmp_path, env=env, check=True,
+    rerun = subprocess.run(_stage("cache_b", "ref_b"), cwd=tmp_path, env=env, check=True,
                            capture_output=True, text=True)  # fmt: skip
     log = rerun.stdout + rerun.stderr
     assert "BC on" not in log and "KL-PPO for" not in log, "the rerun must reuse the finished learner steps"
