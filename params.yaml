@@ -16,7 +16,7 @@ collect_demos:            # PID demonstrations D^0 on a goal grid (paper appendi
   demonstrator: classic   # classic (the paper's D_E^0 regime: ~45% of hard goals) | energy (~100%)
   goal_space: hard
   reward_type: NMR
-  max_episode_steps: 1200
+  max_episode_steps: 400  # T_max of the task: demonstrations the learner can match (the reference: 1200)
   grid:                   # [min, max, step]; the paper's: v 100..300/10, mu -85..85/5, chi -170..170/5
     v: [100, 300, 20]
     mu: [-80, 80, 10]
@@ -70,7 +70,7 @@ warmup_value:             # value net on online rollouts, policy frozen (appendi
 
 train_gcpo:               # KL-regularised PPO + online self-curriculum (Algorithm 1)
   ppo:
-    total_steps: 2500000
+    total_steps: 1600000  # ~15 min per variant (2 seeds in parallel, ~1.9k steps/s each)
     n_envs: 16
     n_steps: 256
     batch_size: 1024

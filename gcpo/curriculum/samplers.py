@@ -11,7 +11,7 @@ training rollouts as :math:`g \sim f(p_{ag})` for a transform ``f``:
 name         transform ``f``
 ===========  ================================================================
 ``mega``     generate-and-test: draw ``M`` candidates from :math:`p_{ag}`
-             (clipped into :math:`\mathcal G_d`) and keep the one with the
+             (restricted to :math:`\mathcal G_d`) and keep the one with the
              lowest :math:`p_{ag}` density (frontier of competence).
 ``rig``      :math:`g \sim p_{ag}` (the fitted mixture itself).
 ``discern``  uniform on the support of :math:`p_{ag}`, here defined as the
@@ -27,7 +27,8 @@ name         transform ``f``
 Because the axes have very different scales (m/s vs degrees) the mixture is
 fitted in the normalised space :math:`u = (g-\text{low})/(\text{high}-\text{low})
 \in [0,1]^3` (:class:`BoxScaler`); samples are mapped back and clipped into
-the desired box.  Densities used by MEGA are compared in the normalised
+the desired box (samples of the mixture that fall outside it are redrawn, so the
+mixture is truncated to the box rather than piled onto its faces).  Densities used by MEGA are compared in the normalised
 space, which only shifts every log density by the same constant.
 
 Until the buffer holds at least ``max(min_goals, n_components)`` goals,
@@ -331,9 +332,25 @@ class DensitySampler(GoalSampler):
             raise RuntimeError(f"{type(self).__name__} has no fitted density yet")
         return self.gmm.score_samples(self.scaler.transform(np.atleast_2d(goals)))
 
+    MAX_REDRAWS = 20
+    """rounds of redrawing the samples that fell outside the box before the rest are clipped"""
+
     def _sample_density(self, n: int) -> np.ndarray:
-        """``n`` goals from the fitted GMM, mapped back and clipped into the box."""
-        return self.scaler.clip(self.scaler.inverse_transform(self.gmm.sample(n, self.rng)))
+        """``n`` goals from the fitted GMM restricted to the box (samples outside are redrawn).
+
+        Clipping every out-of-box sample would put a point mass on the box's faces (MEGA's
+        lowest-density candidates lie outside the achieved goals, so a quarter of its goals sat
+        exactly on a face: v = 100 or 300 m/s, chi = +-170 deg). Redrawing samples from the
+        mixture truncated to the desired space instead; after ``MAX_REDRAWS`` rounds the few
+        still outside (a mixture almost entirely outside the box) are clipped.
+        """
+        u = self.gmm.sample(n, self.rng)
+        for _ in range(self.MAX_REDRAWS):
+            out = np.flatnonzero(np.any((u < 0.0) | (u > 1.0), axis=1))
+            if out.size == 0:
+                break
+            u[out] = self.gmm.sample(out.size, self.rng)
+        return self.scaler.clip(self.scaler.inverse_transform(u))
 
     def state_dict(self) -> dict[str, Any]:
         state = super().state_dict()
@@ -358,7 +375,7 @@ class RigSampler(DensitySampler):
 
 class MegaSampler(DensitySampler):
     r"""MEGA: for each goal draw ``M`` candidates :math:`c_j \sim p_{ag}`
-    (clipped into the box) and return :math:`\arg\min_j p_{ag}(c_j)`.
+    (restricted to the box) and return :math:`\arg\min_j p_{ag}(c_j)`.
 
     Minimising the achieved-goal density pushes training towards the
     frontier of what the agent can already reach.

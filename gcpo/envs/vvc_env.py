@@ -69,9 +69,12 @@ class VelocityVectorControlEnv(gym.Env):
     - ``MR`` (Markovian, eq. 4): 0 if ``d < delta`` at this step, else -1.
     - ``NMR`` (non-Markovian, eq. 5): 0 if ``d < delta`` at each of the last ``n_r`` steps, else -1.
 
-    A failure (crash, extreme state, diverged simulation) at step ``t`` pays the penalty of the
-    whole remaining horizon instead, ``-(1 - gamma^(T - t + 1)) / (1 - gamma)``, which is never
-    cheaper than flying on to the timeout with -1 per step.
+    A failure (crash, extreme state, diverged simulation) pays ``-1 / (1 - gamma)`` instead: the
+    discounted value of -1 at every step for ever. That is what a learner whose value net does
+    not see the time bootstraps at a timeout (SB3 adds ``gamma * V(s_T)`` to a truncated
+    episode's last reward), so a failure is never cheaper than flying on. (A penalty of only the
+    steps left to ``T_max`` made an early crash cheaper than a late timeout plus its bootstrap,
+    and KL-PPO learnt to crash: 25 % -> 4 % NMR success in 0.5M steps on the hard space.)
 
     ``compute_reward(achieved_goal, desired_goal, info)`` recomputes the Markovian reward from one
     state (what SB3's ``HerReplayBuffer`` needs; the failure penalty is read from
@@ -248,9 +251,8 @@ class VelocityVectorControlEnv(gym.Env):
             reason = "timeout"
         penalty = 0.0
         if reason in ("crash", "extreme_state", "sim_diverged"):
-            # this step's -1 plus -1 for every step left to the horizon, discounted
-            remaining = self.max_episode_steps - self._steps
-            penalty = -(1.0 - self.gamma ** (remaining + 1)) / (1.0 - self.gamma) + 1.0
+            # this step's -1 plus -1 at every later step for ever, discounted: -1 / (1 - gamma) in all
+            penalty = -1.0 / (1.0 - self.gamma) + 1.0
         reward = (0.0 if reason == "success" else -1.0) + penalty
         self._done = terminated or truncated
         info = {

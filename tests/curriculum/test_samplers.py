@@ -112,6 +112,21 @@ def test_samples_inside_box_and_deterministic(name: str) -> None:
     assert _sampler(name).sample(0).shape == (0, 3)
 
 
+@pytest.mark.parametrize("name", ["mega", "rig"])
+def test_density_samples_are_truncated_not_piled_on_the_faces(name: str) -> None:
+    # achieved goals near the v = 300 face: half of the mixture's mass lies outside the box
+    rng = np.random.default_rng(5)
+    buf = GoalBuffer()
+    buf.add(np.clip(rng.normal([290.0, 0.0, 0.0], [15.0, 10.0, 20.0], size=(300, 3)), LOW, HIGH))
+    s = _sampler(name, seed=1)
+    s.update(buf)
+    g = s.sample(2000)
+    assert np.all(g >= LOW) and np.all(g <= HIGH)
+    on_face = np.isclose(g, LOW) | np.isclose(g, HIGH)
+    assert on_face.any(axis=1).mean() < 0.01  # clipping alone would put ~50 % (MEGA: more) on v = 300
+    assert np.mean(g[:, 0] > 280.0) > 0.2  # the samples still reach towards the face
+
+
 def test_no_global_randomness() -> None:
     np.random.seed(0)
     before = np.random.get_state()[1].copy()

@@ -177,7 +177,7 @@ def test_timeout_is_truncation():
     assert out[-1][2] and not out[-1][1] and out[-1][3]["termination_reason"] == "timeout"
 
 
-def test_crash_terminates_with_horizon_penalty():
+def test_crash_terminates_with_infinite_horizon_penalty():
     T, gamma = 20, 0.9
     env = VelocityVectorControlEnv(
         "hard", "MR", simulator=ScriptedSim([FAR] * 10, h=[5000, 3000, 100, -1]), max_episode_steps=T, gamma=gamma
@@ -188,10 +188,11 @@ def test_crash_terminates_with_horizon_penalty():
         _, r, term, trunc, info = env.step(env.trim_action)
         rs.append(r)
     assert term and info["termination_reason"] == "crash"
-    # step 3 of 20: its own -1 plus 17 more steps, discounted
-    assert rs[-1] == pytest.approx(-(1 - gamma**18) / (1 - gamma))
-    # never cheaper than flying on to the timeout with -1 per step
-    assert rs[-1] <= -sum(gamma**k for k in range(T - 3 + 1)) + 1e-9
+    # -1 at every step for ever, discounted, whatever the step of the crash
+    assert rs[-1] == pytest.approx(-1 / (1 - gamma))
+    # never cheaper than flying on to the timeout with -1 per step, plus any bootstrapped value
+    # V(s_T) >= -1 / (1 - gamma) that a learner adds to the truncated episode
+    assert rs[-1] <= -sum(gamma**k for k in range(T - 3)) + gamma ** (T - 3) * (-1 / (1 - gamma)) + 1e-9
 
 
 def test_extreme_state_terminates():
