@@ -46,7 +46,7 @@ refine_demos:             # IRPO: D^0 -> D^1 -> ... -> D^K
   chunk_size: 128
 
 pretrain_bc:              # imitation's BC (paper Table 6a)
-  demos: 0                # which D^k (0 = the PID's)
+  demos: 1                # which D^k: 0 = the PID set, 1 = after one IRPO refinement (paper Table 2 rows)
   fraction: 1.0           # 0.1 / 0.5 / 1.0 ablation
   batch_size: 2048
   epochs: 30
