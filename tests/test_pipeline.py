@@ -40,7 +40,8 @@ def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo):
     for m in ("bc", "gcpo", "gcpo_no_curriculum", "gcpo_no_pretrain", "sac_her_mega"):
         ev = json.loads((d / f"metrics/evaluate/{m}.json").read_text())
         assert 0.0 <= ev["success_rate_nmr"] <= ev["success_rate_mr"] <= 1.0
-    assert "| D_E^0 | GCPO |" in (d / "reports/results.md").read_text()
+    demos = yaml.safe_load((d / "params.yaml").read_text())["pretrain_bc"]["demos"]
+    assert f"| D_E^{demos} | GCPO |" in (d / "reports/results.md").read_text()  # the set BC trained on
     assert (d / "plots/train_gcpo/gcpo/success.png").stat().st_size > 0
     _run(["git", "add", "-A"], d, env)
     _run(["git", "commit", "-qm", "first run"], d, env)
