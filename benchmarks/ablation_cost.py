@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -25,23 +24,15 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tests.pipeline_repo import ROOT, make_pipeline_repo, stages_ran  # noqa: E402
+from tests.pipeline_repo import ROOT, make_pipeline_repo, run_in, stages_ran  # noqa: E402
 from tests.tiny_params import tiny_params  # noqa: E402
 
 UPSTREAM = {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value"}
 
 
-def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:
-    p = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
-    out = p.stdout + p.stderr
-    if p.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd)} failed:\n{out[-4000:]}")
-    return out
-
-
 def _timed_repro(d: Path, env: dict[str, str]) -> tuple[float, list[str]]:
     t = time.perf_counter()
-    out = _run(["dvc", "repro"], d, env)
+    out = run_in(["dvc", "repro"], d, env)
     return time.perf_counter() - t, sorted(stages_ran(out))
 
 
@@ -58,8 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     env = make_pipeline_repo(d, params)
 
     full_s, full_stages = _timed_repro(d, env)
-    _run(["git", "add", "-A"], d, env)
-    _run(["git", "commit", "-qm", "full run"], d, env)
+    run_in(["git", "add", "-A"], d, env)
+    run_in(["git", "commit", "-qm", "full run"], d, env)
 
     cur = params["train_gcpo"]["curriculum"]
     cur["n_eval_goals"] = int(cur["n_eval_goals"]) * 3

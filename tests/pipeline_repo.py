@@ -23,6 +23,15 @@ def stages_ran(output: str) -> set[str]:
     return set(STAGE_RAN.findall(output))
 
 
+def run_in(cmd: list[str], cwd: Path, env: Mapping[str, str], timeout: float | None = None) -> str:
+    """Run ``cmd`` in ``cwd``; return its stdout + stderr, or raise with the output's tail if it fails."""
+    p = subprocess.run(cmd, cwd=cwd, env=dict(env), capture_output=True, text=True, timeout=timeout)
+    out = p.stdout + p.stderr
+    if p.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed in {cwd}:\n{out[-4000:]}")
+    return out
+
+
 def make_pipeline_repo(dest: Path, params: Mapping[str, Any]) -> dict[str, str]:
     """Copy the pipeline's files into ``dest`` with ``params`` as its params.yaml, ``git init`` and
     ``dvc init`` it, commit, and return the environment to run ``dvc`` in it with."""
@@ -35,7 +44,5 @@ def make_pipeline_repo(dest: Path, params: Mapping[str, Any]) -> dict[str, str]:
     env = dict(os.environ, DVC_NO_ANALYTICS="1", PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
     for cmd in (["git", "init", "-q"], ["git", "config", "user.email", "ci@gcpo"], ["git", "config", "user.name", "ci"],
                 ["dvc", "init", "-q", "-f"], ["git", "add", "-A"], ["git", "commit", "-qm", "init"]):  # fmt: skip
-        p = subprocess.run(cmd, cwd=dest, env=env, capture_output=True, text=True)
-        if p.returncode != 0:
-            raise RuntimeError(f"{' '.join(cmd)} failed in {dest}:\n{(p.stdout + p.stderr)[-4000:]}")
+        run_in(cmd, dest, env)
     return env

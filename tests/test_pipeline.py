@@ -10,15 +10,12 @@ from pathlib import Path
 import pytest
 import yaml
 
-from tests.pipeline_repo import ROOT, make_pipeline_repo, stages_ran
+from tests.pipeline_repo import ROOT, make_pipeline_repo, run_in, stages_ran
 from tests.tiny_params import tiny_params
 
 
 def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:
-    p = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=1200)
-    out = p.stdout + p.stderr
-    assert p.returncode == 0, f"{' '.join(cmd)} failed:\n{out[-4000:]}"
-    return out
+    return run_in(cmd, cwd, env, timeout=1200)
 
 
 @pytest.fixture(scope="module")
