@@ -334,8 +334,10 @@ class PPOParams:
     vf_coef: float = spec(0.5, "value-loss coefficient", ge=0.0)
     max_grad_norm: float = spec(0.5, "gradient clipping norm", gt=0.0)
     kl_coef: float = spec(1e-3, "lambda: weight of KL(pi_0 || pi) in the loss", ge=0.0, le=1.0)
-    log_std: float = spec(-1.6, "initial policy log-std (also the reference's)", ge=-5.0, le=1.0)
+    log_std: float = spec(-1.6, "log of the initial action std (also the reference's)", ge=-5.0, le=1.0)
     reward_scale: float = spec(0.01, "reward multiplier seen by the learner", gt=0.0)
+    use_sde: bool = spec(False, "gSDE: exploration noise as a function of the state, redrawn per rollout (paper: True)")
+    sde_sample_freq: int = spec(-1, "gSDE: env steps between noise redraws (-1: once per rollout)", ge=-1)
 
 
 @dataclass(frozen=True)

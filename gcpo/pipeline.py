@@ -174,6 +174,8 @@ def build_kl_ppo(
         vf_coef=ppo.vf_coef,
         max_grad_norm=ppo.max_grad_norm,
         policy_kwargs=make_policy_kwargs(log_std_init=ppo.log_std),
+        use_sde=ppo.use_sde,
+        sde_sample_freq=ppo.sde_sample_freq,
         seed=seed,
         device="cpu",
         verbose=0,
@@ -317,6 +319,9 @@ def train_gcpo(
         warm = KLRegularizedPPO.load(str(Path(init_dir) / "model.zip"), device="cpu")
         model.load_pretrained(warm.policy.state_dict(), log_std=p.ppo.log_std)
         del warm
+    elif p.ppo.use_sde:  # from scratch: the same initial action std as with pre-training
+        model.calibrate_sde(p.ppo.log_std)
+        model.set_reference_policy(model.policy)
     curriculum = make_curriculum(p.curriculum, env, seed + 1, expert_goals)
     cb = CurriculumCallback(
         curriculum=curriculum, env_kwargs=env.env_kwargs(), eval_freq=p.curriculum.eval_freq,

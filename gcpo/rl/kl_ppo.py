@@ -194,22 +194,78 @@ class KLRegularizedPPO(PPO):
         self.reference_policy = ref  # type: ignore[assignment]
 
     def load_pretrained(
-        self, policy_or_state_dict: BasePolicy | Dict[str, th.Tensor], *, log_std: float | None = None
+        self,
+        policy_or_state_dict: BasePolicy | Dict[str, th.Tensor],
+        *,
+        log_std: float | None = None,
+        calibration_obs: th.Tensor | np.ndarray | None = None,
     ) -> None:
         """Load pre-trained (BC) weights into the policy with ``strict=True`` and freeze them as
         the reference; ``log_std`` (optional) is then set in both (see :meth:`set_reference_policy`).
+
+        With gSDE (``use_sde=True``) the policy's ``log_std`` is the log-std of the exploration
+        *weights*, shape ``(latent, act_dim)``, not the BC policy's ``(act_dim,)``: every other
+        tensor is still loaded strictly, and ``log_std`` is then set by :meth:`calibrate_sde`
+        (so that the mean action std over ``calibration_obs`` is ``exp(log_std)``, default -1.6).
         """
         state = (
             policy_or_state_dict.state_dict()
             if isinstance(policy_or_state_dict, th.nn.Module)
             else policy_or_state_dict
         )
-        self.policy.load_state_dict(state, strict=True)
-        if log_std is not None:
-            from gcpo.rl.policies import set_log_std
+        if self.use_sde:
+            state = {k: v for k, v in state.items() if k != "log_std"}
+            missing, unexpected = self.policy.load_state_dict(state, strict=False)
+            if list(missing) != ["log_std"] or list(unexpected):
+                raise RuntimeError(
+                    f"pre-trained weights do not fit the gSDE policy: missing {list(missing)}, "
+                    f"unexpected {list(unexpected)} (only log_std may differ)"
+                )
+            self.calibrate_sde(-1.6 if log_std is None else log_std, obs=calibration_obs)
+        else:
+            self.policy.load_state_dict(state, strict=True)
+            if log_std is not None:
+                from gcpo.rl.policies import set_log_std
 
-            set_log_std(self.policy, log_std)
+                set_log_std(self.policy, log_std)
         self.set_reference_policy(self.policy)
+
+    def calibrate_sde(self, log_std: float, *, obs: th.Tensor | np.ndarray | None = None, n_steps: int = 64) -> float:
+        """Set a gSDE policy's exploration log-std so that its mean action std is ``exp(log_std)``.
+
+        gSDE's action noise is ``latent(s) @ W`` with ``W ~ N(0, sigma^2)`` entry-wise, so the
+        action std at ``s`` is ``sigma * ||latent(s)||``. ``sigma`` is set to
+        ``exp(log_std) / mean ||latent(s)||`` over ``obs`` or, without ``obs``, over the states of
+        ``n_steps`` deterministic steps of the policy in this model's env (which is then reset).
+        Returns the log of ``sigma`` that was set. This keeps ``log_std`` meaning the same
+        exploration scale with or without gSDE.
+        """
+        if not self.use_sde:
+            raise ValueError("calibrate_sde needs a model built with use_sde=True")
+        if not np.isfinite(log_std):
+            raise ValueError(f"log_std must be finite, got {log_std!r}")
+        if obs is None:
+            assert self.env is not None
+            batches = []
+            o = self.env.reset()
+            for _ in range(int(n_steps)):
+                batches.append(np.asarray(o, dtype=np.float32))
+                act, _ = self.policy.predict(o, deterministic=True)
+                o, _, _, _ = self.env.step(act)
+            self.env.reset()
+            self._last_obs = None  # the next learn() starts from fresh episodes
+            obs = np.concatenate(batches)
+        obs_t = th.as_tensor(obs, device=self.device, dtype=th.float32)
+        with th.no_grad():
+            features = self.policy.extract_features(obs_t, self.policy.pi_features_extractor)
+            latent = self.policy.mlp_extractor.forward_actor(features)
+            scale = float(latent.norm(dim=-1).mean())
+        value = float(log_std) - float(np.log(max(scale, 1e-8)))
+        from gcpo.rl.policies import set_log_std
+
+        set_log_std(self.policy, value)
+        self.policy.reset_noise(self.n_envs)
+        return value
 
     def reference_kl(self, obs: th.Tensor | np.ndarray) -> th.Tensor:
         """Per-sample ``KL(pi_ref || pi_theta)`` at encoded observations ``obs`` (no grad)."""

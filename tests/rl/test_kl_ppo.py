@@ -98,3 +98,36 @@ def test_gsde_bc_policy_loads_and_trains_with_kl(demos, spaces, env_kwargs):
     assert float(model.reference_kl(obs).abs().max()) < 1e-6
     model.learn(128)
     assert np.isfinite(model.last_kl_ref) and model.last_kl_ref > 0
+
+
+def test_gsde_model_takes_plain_bc_weights_and_calibrates_its_noise(bc_result, env_kwargs):
+    """The paper's PPO uses gSDE; BC trains a plain diagonal Gaussian. Every tensor but log_std
+    loads strictly, and the exploration weights' std is set so the mean action std is exp(log_std)."""
+    bc_policy = bc_result[0]
+    env = make_vec_env(env_kwargs=env_kwargs, n_envs=2, seed=0, reward_scale=0.01)
+    model = KLRegularizedPPO("MlpPolicy", env, kl_coef=1e-3, use_sde=True, **PPO_KW)
+    obs = th.as_tensor(env.reset())
+    model.load_pretrained(bc_policy, log_std=-1.6, calibration_obs=obs)
+    bc_state, state = bc_policy.state_dict(), model.policy.state_dict()
+    for k in bc_state:
+        if k != "log_std":
+            assert th.equal(bc_state[k], state[k]), k
+    assert state["log_std"].shape == (128, 4)
+    # same deterministic actions as the BC policy; mean action std = exp(-1.6) on the calibration states
+    assert th.allclose(model.policy.get_distribution(obs).mode(), bc_policy.get_distribution(obs).mode())
+    std = model.policy.get_distribution(obs).distribution.stddev
+    assert float(std.mean()) == pytest.approx(np.exp(-1.6), rel=1e-4)
+    assert float(model.reference_kl(obs).abs().max()) < 1e-6
+    # without calibration states it measures them in its own env, deterministically
+    other = KLRegularizedPPO("MlpPolicy", make_vec_env(env_kwargs=env_kwargs, n_envs=2, seed=0), use_sde=True, **PPO_KW)
+    again = KLRegularizedPPO("MlpPolicy", make_vec_env(env_kwargs=env_kwargs, n_envs=2, seed=0), use_sde=True, **PPO_KW)
+    other.load_pretrained(bc_policy, log_std=-1.6)
+    again.load_pretrained(bc_policy, log_std=-1.6)
+    assert th.equal(other.policy.log_std, again.policy.log_std)
+    assert -8.0 < float(other.policy.log_std.mean()) < -1.6
+
+
+def test_plain_model_refuses_sde_calibration(env_kwargs):
+    model = KLRegularizedPPO("MlpPolicy", make_vec_env(env_kwargs=env_kwargs, n_envs=1, seed=0), **PPO_KW)
+    with pytest.raises(ValueError, match="use_sde=True"):
+        model.calibrate_sde(-1.6)
