@@ -1,6 +1,6 @@
 # The paper's setting (its Tables 4 and 6): the 50,715-goal demonstration grid, three IRPO
 # iterations (D_E^0..D_E^3), 300 BC epochs at batch 4096, PPO at lr 1e-4 / batch 4096 /
-# n_steps 2048 / 64 envs for 2e8 steps, 5 seeds. For a large machine (days on 2 cores):
+# n_steps 2048 / 64 envs with gSDE exploration for 2e8 steps, 5 seeds. For a large machine (days on 2 cores):
 #     cp profiles/paper.yaml params.yaml && dvc repro
 seeds:
 - 0
@@ -94,6 +94,8 @@ train_gcpo:
     kl_coef: 0.001
     log_std: -1.6
     reward_scale: 0.01
+    use_sde: true
+    sde_sample_freq: -1
   curriculum:
     sampler: mega
     n_eval_goals: 32

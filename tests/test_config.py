@@ -45,6 +45,7 @@ def test_paper_profile_is_the_papers_setting():
     assert load_section(RefineParams, "refine_demos", params=raw).iterations == 3
     ppo = load_section(TrainParams, "train_gcpo", params=raw).ppo
     assert (ppo.total_steps, ppo.batch_size, ppo.lr) == (200_000_000, 4096, 1e-4)
+    assert ppo.use_sde and ppo.sde_sample_freq == -1  # Table 6b: use_sde True
     assert set(raw) == set(read_params("params.yaml")), "the profile must hold every section"
 
 
