@@ -85,7 +85,7 @@ train_gcpo:               # KL-regularised PPO + online self-curriculum (Algorit
     kl_coef: 0.001
     log_std: -1.6           # log of the initial action std (with gSDE: the mean over the BC policy's states)
     reward_scale: 0.01
-    use_sde: false          # true: gSDE exploration, as the paper's PPO (Table 6b); see README
+    use_sde: true           # gSDE exploration, as the paper's PPO (Table 6b); false: SB3's diagonal noise
     sde_sample_freq: -1     # gSDE noise redrawn once per rollout
   curriculum:
     sampler: mega         # mega | rig | discern | none | expert

@@ -1,7 +1,8 @@
 """Training throughput: KL-regularised PPO + self-curriculum against plain SB3 PPO, same run.
 
 Both learners train the same fresh 128x128 policy on the same env with the same PPO settings
-(``params.yaml``'s ``train_gcpo.ppo``, with the budget below); runs alternate
+(``params.yaml``'s ``train_gcpo.ppo``, with the budget below, exploration noise included: gSDE
+when ``use_sde`` is on); runs alternate
 (plain, gcpo, plain, gcpo, ...) so that the drift of a shared machine hits both alike. GCPO's
 cost includes the KL term and the curriculum: its periodic online evaluations (N goals every
 ``eval_freq`` steps, from ``train_gcpo.curriculum``), the mixture fits and the goal sampling.
@@ -40,7 +41,8 @@ def run_once(kind: str, steps: int, seed: int) -> float:
             policy="MlpPolicy", env=venv, learning_rate=ppo.lr, n_steps=ppo.n_steps, batch_size=ppo.batch_size,
             n_epochs=ppo.n_epochs, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda, clip_range=ppo.clip_range,
             ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef, max_grad_norm=ppo.max_grad_norm,
-            policy_kwargs=make_policy_kwargs(log_std_init=ppo.log_std), seed=seed, device="cpu", verbose=0,
+            policy_kwargs=make_policy_kwargs(log_std_init=ppo.log_std), use_sde=ppo.use_sde,
+            sde_sample_freq=ppo.sde_sample_freq, seed=seed, device="cpu", verbose=0,
         )
         callbacks = []
     else:
