@@ -3,6 +3,7 @@
 #   train_gcpo.curriculum.*   -> train_gcpo@*, train_gcpo_no_pretrain, evaluate@*, report
 #   pretrain_bc.fraction      -> pretrain_bc and everything after it, never the demonstrations
 #   collect_demos.grid        -> everything
+# Every stage depends on gcpo/config.py: the defaults of keys a params section leaves out live there.
 # Main chain:  dvc repro evaluate@gcpo      Whole comparison:  dvc repro
 
 stages:
@@ -10,6 +11,7 @@ stages:
     cmd: python stages/collect_demos.py --params params.yaml --out data/demos/d0 --metrics metrics/collect_demos.json --plots plots/collect_demos
     deps:
       - stages/collect_demos.py
+      - gcpo/config.py
       - gcpo/envs
       - gcpo/demos/pid.py
       - gcpo/demos/rollout.py
@@ -38,6 +40,7 @@ stages:
     deps:
       - data/demos/d0
       - stages/refine_demos.py
+      - gcpo/config.py
       - gcpo/demos
       - gcpo/rl
       - gcpo/curriculum
@@ -66,6 +69,7 @@ stages:
       - data/demos/d0
       - data/demos/refined
       - stages/pretrain_bc.py
+      - gcpo/config.py
       - gcpo/rl/bc.py
       - gcpo/rl/evaluation.py
       - gcpo/demos/dataset.py
@@ -92,6 +96,7 @@ stages:
     deps:
       - models/bc
       - stages/warmup_value.py
+      - gcpo/config.py
       - gcpo/rl
       - gcpo/pipeline.py
     params:
@@ -117,6 +122,7 @@ stages:
         - models/warmup
         - data/demos/d0
         - stages/train_gcpo.py
+        - gcpo/config.py
         - gcpo/rl
         - gcpo/curriculum
         - gcpo/pipeline.py
@@ -149,6 +155,7 @@ stages:
     cmd: python stages/train_gcpo.py --variant gcpo_no_pretrain --params params.yaml --out models/gcpo_no_pretrain --metrics metrics/train_gcpo/gcpo_no_pretrain.json --plots plots/train_gcpo/gcpo_no_pretrain
     deps:
       - stages/train_gcpo.py
+      - gcpo/config.py
       - gcpo/rl
       - gcpo/curriculum
       - gcpo/pipeline.py
@@ -173,6 +180,8 @@ stages:
     cmd: python stages/train_sac_her_mega.py --params params.yaml --out models/sac_her_mega --metrics metrics/train_sac_her_mega.json
     deps:
       - stages/train_sac_her_mega.py
+      - gcpo/config.py
+      - gcpo/pipeline.py
       - gcpo/baselines
       - gcpo/curriculum
       - gcpo/envs
@@ -198,6 +207,7 @@ stages:
       deps:
         - ${item.models}
         - stages/evaluate.py
+        - gcpo/config.py
         - gcpo/rl/evaluation.py
         - gcpo/pipeline.py
       params:
@@ -219,7 +229,9 @@ stages:
     cmd: python stages/report.py --params params.yaml --metrics metrics --plots plots --out reports/results.md
     deps:
       - stages/report.py
+      - gcpo/config.py
       - gcpo/report.py
+      - gcpo/pipeline.py
       - metrics/evaluate/bc.json
       - metrics/evaluate/gcpo.json
       - metrics/evaluate/gcpo_no_curriculum.json

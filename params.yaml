@@ -76,6 +76,7 @@ train_gcpo:               # KL-regularised PPO + online self-curriculum (Algorit
     batch_size: 1024
     n_epochs: 5
     lr: 0.0003
+    lr_schedule: constant     # constant | linear (lr -> 0 over total_steps)
     gamma: 0.995
     gae_lambda: 0.95
     clip_range: 0.2

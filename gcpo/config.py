@@ -199,6 +199,7 @@ def load_section(cls: type[T], name: str, path: str | Path = "params.yaml", para
 GOAL_SPACE_NAMES = ("easy", "medium", "hard")
 SAMPLER_NAMES = ("mega", "rig", "discern", "none", "expert")
 DEMONSTRATOR_NAMES = ("classic", "energy")
+LR_SCHEDULES = ("constant", "linear")
 
 
 @dataclass(frozen=True)
@@ -326,7 +327,9 @@ class PPOParams:
     n_steps: int = spec(256, "rollout steps per env per update", ge=1)
     batch_size: int = spec(1024, "minibatch size", ge=1)
     n_epochs: int = spec(5, "epochs per update", ge=1)
-    lr: float = spec(3e-4, "Adam learning rate", gt=0.0)
+    lr: float = spec(3e-4, "Adam learning rate (the initial one under a linear schedule)", gt=0.0)
+    lr_schedule: str = spec("constant", "learning-rate schedule: constant, or linear from lr to 0 over total_steps",
+                            choices=LR_SCHEDULES)
     gamma: float = spec(0.995, "discount", gt=0.0, lt=1.0)
     gae_lambda: float = spec(0.95, "GAE lambda", ge=0.0, le=1.0)
     clip_range: float = spec(0.2, "PPO clip range", gt=0.0)

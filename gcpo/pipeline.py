@@ -149,6 +149,17 @@ def save_policy(policy, path: str | Path) -> None:
     os.replace(tmp, path)
 
 
+def learning_rate(ppo: PPOParams) -> float | Callable[[float], float]:
+    """SB3's ``learning_rate`` for ``ppo.lr_schedule``: the constant ``lr``, or ``lr`` times the
+    progress remaining (1 at the start of ``learn``, 0 at ``total_timesteps``)."""
+    if ppo.lr_schedule == "constant":
+        return ppo.lr
+    if ppo.lr_schedule == "linear":
+        lr = float(ppo.lr)
+        return lambda progress_remaining: lr * progress_remaining
+    raise ValueError(f"unknown lr_schedule {ppo.lr_schedule!r}")
+
+
 def build_kl_ppo(
     *, env: EnvParams, ppo: PPOParams, seed: int, n_envs: int | None = None, n_steps: int | None = None,
     batch_size: int | None = None, n_epochs: int | None = None, kl_coef: float | None = None,
@@ -163,7 +174,7 @@ def build_kl_ppo(
         policy="MlpPolicy",
         env=venv,
         kl_coef=ppo.kl_coef if kl_coef is None else kl_coef,
-        learning_rate=ppo.lr,
+        learning_rate=learning_rate(ppo),
         n_steps=n_steps or ppo.n_steps,
         batch_size=batch_size or ppo.batch_size,
         n_epochs=n_epochs or ppo.n_epochs,
@@ -301,17 +312,16 @@ def variant_params(variant: str, p: TrainParams) -> TrainParams:
     raise ValueError(f"unknown variant {variant!r}; allowed: {list(TRAIN_VARIANTS)}")
 
 
-def train_gcpo(
-    *, variant: str, init_dir: str | None, p: TrainParams, env: EnvParams, replicate: int, out_dir: str,
+def gcpo_model(
+    *, variant: str, init_dir: str | None, p: TrainParams, env: EnvParams, replicate: int,
     expert_goals: np.ndarray | None = None, stage: str = "train_gcpo",
-) -> dict[str, Any]:
-    """KL-PPO + self-curriculum from the warmed-up model (or from scratch for ``gcpo_no_pretrain``)."""
-    import torch
-    from stable_baselines3.common.callbacks import BaseCallback
-
+):
+    """The KL-PPO model and curriculum callback that ``train_gcpo`` trains: built from ``p``
+    (after ``variant_params``), loaded from the warmed-up model in ``init_dir`` (or, from
+    scratch, with gSDE calibrated to the same initial action std), seeded from ``stage`` and
+    ``replicate``. Returns ``(model, callback)``."""
     from gcpo.rl import CurriculumCallback, KLRegularizedPPO
 
-    torch.set_num_threads(1)
     p = variant_params(variant, p)
     seed = stage_seed(stage, replicate)
     model = build_kl_ppo(env=env, ppo=p.ppo, seed=seed)
@@ -327,6 +337,21 @@ def train_gcpo(
         curriculum=curriculum, env_kwargs=env.env_kwargs(), eval_freq=p.curriculum.eval_freq,
         n_eval_goals=p.curriculum.n_eval_goals, seed=seed + 2, n_eval_envs=8,
     )
+    return model, cb
+
+
+def train_gcpo(
+    *, variant: str, init_dir: str | None, p: TrainParams, env: EnvParams, replicate: int, out_dir: str,
+    expert_goals: np.ndarray | None = None, stage: str = "train_gcpo",
+) -> dict[str, Any]:
+    """KL-PPO + self-curriculum from the warmed-up model (or from scratch for ``gcpo_no_pretrain``)."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    torch.set_num_threads(1)
+    model, cb = gcpo_model(variant=variant, init_dir=init_dir, p=p, env=env, replicate=replicate,
+                           expert_goals=expert_goals, stage=stage)
+    p = variant_params(variant, p)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     total = p.ppo.total_steps

@@ -85,6 +85,7 @@ train_gcpo:
     batch_size: 4096
     n_epochs: 5
     lr: 0.0001
+    lr_schedule: constant
     gamma: 0.995
     gae_lambda: 0.95
     clip_range: 0.2

@@ -17,7 +17,6 @@ from typing import Any, Callable
 import gymnasium as gym
 import numpy as np
 import torch as th
-import torch.utils.data as th_data
 from imitation.algorithms import bc as imitation_bc
 from imitation.data import types
 from imitation.util import logger as imit_logger
@@ -94,6 +93,41 @@ class _RecordingLoss:
         return loss, nll
 
 
+class ShuffledBatches:
+    """Minibatches ``{"obs", "acts"}`` of tensors, in a new random order on every pass.
+
+    The batches ``DataLoader(transitions, batch_size, shuffle=True, drop_last=True,
+    generator=generator, collate_fn=imitation.data.types.transitions_collate_fn)`` yields, in the
+    same order from the same generator (per pass: one int64 draw for its worker seed, one
+    ``randperm``, and, once the pass is run to its end, the second ``randperm`` whose empty
+    slice ``RandomSampler`` yields as its tail), but gathered from two tensors by index instead of collated one
+    sample dict at a time, which cost BC ~90 % of its time. imitation's BC takes any iterable
+    of such batches.
+    """
+
+    def __init__(self, transitions: types.TransitionsMinimal, *, batch_size: int, generator: th.Generator) -> None:
+        if not 1 <= batch_size <= len(transitions):
+            raise ValueError(f"batch_size must be in [1, {len(transitions)}], got {batch_size}")
+        self.obs = th.from_numpy(np.array(transitions.obs))  # copies: a writable tensor of its own
+        self.acts = th.from_numpy(np.array(transitions.acts))
+        self.batch_size = int(batch_size)
+        self.generator = generator
+
+    def __len__(self) -> int:
+        return len(self.obs) // self.batch_size
+
+    def __iter__(self):
+        # the draw DataLoader makes per pass (its base seed for workers), so the order matches it
+        th.empty((), dtype=th.int64).random_(generator=self.generator)
+        perm = th.randperm(len(self.obs), generator=self.generator)
+        b = self.batch_size
+        for i in range(len(self)):
+            idx = perm[i * b : (i + 1) * b]
+            yield {"obs": self.obs[idx], "acts": self.acts[idx]}
+        # a pass run to its end: RandomSampler then draws the (empty) tail of a second permutation
+        th.randperm(len(self.obs), generator=self.generator)
+
+
 def train_bc(
     *,
     transitions: types.TransitionsMinimal,
@@ -154,14 +188,7 @@ def train_bc(
         observation_space=observation_space, action_space=action_space, seed=seed, lr=lr, use_sde=use_sde
     )
     generator = th.Generator().manual_seed(int(seed))
-    loader = th_data.DataLoader(
-        train,
-        batch_size=batch,
-        shuffle=True,
-        drop_last=True,
-        generator=generator,
-        collate_fn=types.transitions_collate_fn,
-    )
+    loader = ShuffledBatches(train, batch_size=batch, generator=generator)
     log_dir = tempfile.mkdtemp(prefix="gcpo-bc-")
     trainer = imitation_bc.BC(
         observation_space=observation_space,

@@ -31,6 +31,11 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import explained_variance
 from torch.nn import functional as F
 
+#: log of the action std for online learning when none is given (REFERENCE 6: std 0.2 worked;
+#: ``PPOParams.log_std``'s default too)
+DEFAULT_LOG_STD = -1.6
+
+
 def gaussian_kl(reference: Distribution, current: Distribution) -> th.Tensor:
     """``KL(reference || current)`` per sample, summed over action dims (analytic, diagonal Gaussians)."""
     kl = th.distributions.kl_divergence(reference.distribution, current.distribution)
@@ -206,7 +211,8 @@ class KLRegularizedPPO(PPO):
         With gSDE (``use_sde=True``) the policy's ``log_std`` is the log-std of the exploration
         *weights*, shape ``(latent, act_dim)``, not the BC policy's ``(act_dim,)``: every other
         tensor is still loaded strictly, and ``log_std`` is then set by :meth:`calibrate_sde`
-        (so that the mean action std over ``calibration_obs`` is ``exp(log_std)``, default -1.6).
+        (so that the mean action std over ``calibration_obs`` is ``exp(log_std)``, default
+        ``DEFAULT_LOG_STD``).
         """
         state = (
             policy_or_state_dict.state_dict()
@@ -221,7 +227,7 @@ class KLRegularizedPPO(PPO):
                     f"pre-trained weights do not fit the gSDE policy: missing {list(missing)}, "
                     f"unexpected {list(unexpected)} (only log_std may differ)"
                 )
-            self.calibrate_sde(-1.6 if log_std is None else log_std, obs=calibration_obs)
+            self.calibrate_sde(DEFAULT_LOG_STD if log_std is None else log_std, obs=calibration_obs)
         else:
             self.policy.load_state_dict(state, strict=True)
             if log_std is not None:

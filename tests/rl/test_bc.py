@@ -1,7 +1,8 @@
 import numpy as np
+import pytest
 import torch as th
 
-from gcpo.rl.bc import clip_actions, train_bc
+from gcpo.rl.bc import ShuffledBatches, clip_actions, train_bc
 from gcpo.rl.kl_ppo import KLRegularizedPPO
 from gcpo.rl.policies import make_policy_kwargs, make_vec_env
 
@@ -14,6 +15,38 @@ def test_demo_actions_get_clipped_into_the_box(demos, spaces):
     assert np.all(clipped.acts >= act_space.low) and np.all(clipped.acts <= act_space.high)
     inside = np.all((train.acts >= act_space.low) & (train.acts <= act_space.high), axis=1)
     np.testing.assert_array_equal(clipped.acts[inside], train.acts[inside])
+
+
+def test_shuffled_batches_equal_the_dataloader_imitation_would_build(demos):
+    """Same batches, same order, pass after pass, as the per-sample DataLoader they replace
+    (what keeps BC's weights bit-identical), also after imitation peeks at the first batch."""
+    import torch.utils.data as th_data
+    from imitation.algorithms.base import make_data_loader
+    from imitation.data import types
+
+    train, _ = demos
+    batch = 64
+    loader = th_data.DataLoader(
+        train, batch_size=batch, shuffle=True, drop_last=True, generator=th.Generator().manual_seed(7),
+        collate_fn=types.transitions_collate_fn,
+    )
+    ours = ShuffledBatches(train, batch_size=batch, generator=th.Generator().manual_seed(7))
+    assert len(ours) == len(loader) == len(train) // batch
+    reference, fast = make_data_loader(loader, batch), make_data_loader(ours, batch)  # each peeks once
+    for _ in range(3):
+        a, b = list(reference), list(fast)
+        assert len(a) == len(b) == len(loader)
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(np.asarray(x["obs"]), y["obs"].numpy())
+            np.testing.assert_array_equal(np.asarray(x["acts"]), y["acts"].numpy())
+    first = next(iter(ours))["obs"]
+    assert first.dtype == th.float32 and first.shape == (batch, train.obs.shape[1])
+
+
+def test_shuffled_batches_reject_a_batch_larger_than_the_data(demos):
+    train, _ = demos
+    with pytest.raises(ValueError, match="batch_size must be in"):
+        ShuffledBatches(train, batch_size=len(train) + 1, generator=th.Generator())
 
 
 def test_bc_history_keeps_best_validation_epoch(bc_result, demos):
