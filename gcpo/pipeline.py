@@ -74,6 +74,17 @@ def write_json(path: str | Path, obj: Any) -> None:
     os.replace(tmp, path)
 
 
+WALL_CLOCK_KEYS: frozenset[str] = frozenset({"time_s", "train_time_s", "steps_per_s", "wall_s"})
+"""timings: they go to the stages' metrics files, never into an output a later stage depends on"""
+
+
+def without_wall_clock(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """``metrics`` without its timings, so that the same params write byte-identical outputs
+    (a timing inside ``models/`` or ``data/`` would change the output's hash on every run, and
+    DVC would re-run every stage after it)."""
+    return {k: v for k, v in metrics.items() if k not in WALL_CLOCK_KEYS}
+
+
 def write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None) -> None:
     """Write rows as CSV atomically (for ``dvc plots``)."""
     path = Path(path)
@@ -249,7 +260,7 @@ def pretrain_bc(*, demos_dir: str, p: BCParams, env: EnvParams, replicate: int, 
             mean_length=s["length_mean"],
         )
         log(f"pretrain_bc seed {replicate}: quick eval NMR {s['success_rate_nmr']:.3f} MR {s['success_rate_mr']:.3f}")
-    write_json(out / "metrics.json", metrics)
+    write_json(out / "metrics.json", without_wall_clock(metrics))
     write_json(out / "history.json", history)
     return {"metrics": metrics, "history": history}
 
@@ -282,7 +293,7 @@ def warmup_value(*, bc_dir: str, p: WarmupParams, env: EnvParams, replicate: int
     os.replace(tmp, out / "model.zip")
     save_policy(model.policy, out / "policy.pt")
     metrics = {"seed": replicate, "time_s": round(time.perf_counter() - t0, 1), **{k: v for k, v in m.items() if k != "history"}}
-    write_json(out / "metrics.json", metrics)
+    write_json(out / "metrics.json", without_wall_clock(metrics))
     write_json(out / "history.json", m.get("history", []))
     return {"metrics": metrics, "history": m.get("history", [])}
 
@@ -401,7 +412,7 @@ def train_gcpo(
         "best_eval_success_rate": max(float(r["eval_success_rate"]) for r in cb.history),
         "final_kl_ref": float(getattr(model, "last_kl_ref", float("nan"))),
     }
-    write_json(out / "metrics.json", metrics)
+    write_json(out / "metrics.json", without_wall_clock(metrics))
     write_json(out / "history.json", history)
     return {"metrics": metrics, "history": history}
 
@@ -433,7 +444,7 @@ def train_sac_her_mega(*, p: SACParams, env: EnvParams, replicate: int, out_dir:
     model.save(str(tmp), exclude=["replay_buffer", "mega_callback"])
     os.replace(tmp, out / "model.zip")
     metrics = {"seed": replicate, "total_steps": int(model.num_timesteps), "time_s": round(time.perf_counter() - t0, 1)}
-    write_json(out / "metrics.json", metrics)
+    write_json(out / "metrics.json", without_wall_clock(metrics))
     return {"metrics": metrics}
 
 

@@ -107,3 +107,11 @@ def test_seeds_validated(tmp_path):
     for bad, msg in [([], "non-empty"), ([0, -1], "holds -1"), ([1, 1], "repeats"), ("0", "wrong type")]:
         with pytest.raises(ParamsError, match=msg):
             load_seeds(params={"seeds": bad})
+
+
+def test_outputs_keep_no_wall_clock():
+    from gcpo.pipeline import WALL_CLOCK_KEYS, without_wall_clock
+
+    m = {"seed": 0, "time_s": 1.0, "steps_per_s": 2.0, "train_time_s": 3.0, "wall_s": 4.0, "total_steps": 5}
+    assert without_wall_clock(m) == {"seed": 0, "total_steps": 5}
+    assert WALL_CLOCK_KEYS == {"time_s", "train_time_s", "steps_per_s", "wall_s"}

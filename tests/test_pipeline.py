@@ -43,6 +43,13 @@ def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo):
     _run(["git", "add", "-A"], d, env)
     _run(["git", "commit", "-qm", "first run"], d, env)
     assert "up to date" in _run(["dvc", "status"], d, env).lower()
+    # the same params write the same artifacts: forced re-runs change no output a later stage reads
+    # (timings stay in metrics/), so nothing after them is stale
+    bc_before = (d / "models/bc/seed_0/policy.pt").read_bytes()
+    _run(["dvc", "repro", "-f", "-s", "refine_demos", "pretrain_bc"], d, env)
+    assert "up to date" in _run(["dvc", "status"], d, env).lower()
+    assert (d / "models/bc/seed_0/policy.pt").read_bytes() == bc_before
+    assert "train_time_s" not in json.loads((d / "models/bc/seed_0/metrics.json").read_text())
 
     # one curriculum key changes: only GCPO training (all variants that read it) and what follows
     params = yaml.safe_load((d / "params.yaml").read_text())

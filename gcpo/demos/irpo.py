@@ -170,7 +170,7 @@ def refine_demos(
             "ppo_final_eval_success_rate": ppo_metrics.get("final_eval_success_rate"),
             "time_s": round(time.perf_counter() - t0, 1),
         }
-        merged = merged.with_meta(stage="refine_demos", iteration=k, metrics=metrics)
+        merged = merged.with_meta(stage="refine_demos", iteration=k, metrics=pl.without_wall_clock(metrics))
         merged.save(final)
         pl.write_json(it / "metrics.json", metrics)
         log(
