@@ -160,6 +160,40 @@ def save_policy(policy, path: str | Path) -> None:
     os.replace(tmp, path)
 
 
+def _reproducible_sb3_data(body: bytes) -> bytes:
+    """SB3's ``data`` entry with each pickled item reduced to its ``:type:`` and ``:serialized:``
+    (what ``load`` reads): SB3 also writes the ``str()`` of every attribute of such an item, and
+    those carry memory addresses (``<function ... at 0x7f...>``) that change from run to run."""
+    data = json.loads(body)
+    for key, item in data.items():
+        if isinstance(item, dict) and ":serialized:" in item:
+            data[key] = {k: item[k] for k in (":type:", ":serialized:") if k in item}
+    return json.dumps(data, indent=4).encode()
+
+
+def save_model(model, path: str | Path, *, exclude: Sequence[str] = ()) -> None:
+    """``model.save`` atomically and byte-reproducibly: without the episode-statistics buffers
+    (their entries carry wall-clock times) and ``start_time``, pickled items without their
+    ``str()`` dumps (:func:`_reproducible_sb3_data`), and every zip entry dated 1980-01-01, so the
+    same params write the same bytes and DVC sees an unchanged output."""
+    import zipfile
+
+    path = Path(path)
+    raw = path.with_name(f".{path.name}.raw-{os.getpid()}.zip")
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}.zip")
+    model.save(str(raw), exclude=[*exclude, "ep_info_buffer", "ep_success_buffer", "start_time"])
+    with zipfile.ZipFile(raw) as src, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            body = src.read(info.filename)
+            if info.filename == "data":
+                body = _reproducible_sb3_data(body)
+            entry = zipfile.ZipInfo(info.filename, date_time=(1980, 1, 1, 0, 0, 0))
+            entry.compress_type = info.compress_type
+            dst.writestr(entry, body)
+    raw.unlink()
+    os.replace(tmp, path)
+
+
 def learning_rate(ppo: PPOParams) -> float | Callable[[float], float]:
     """SB3's ``learning_rate`` for ``ppo.lr_schedule``: the constant ``lr``, or ``lr`` times the
     progress remaining (1 at the start of ``learn``, 0 at ``total_timesteps``)."""
@@ -288,9 +322,7 @@ def warmup_value(*, bc_dir: str, p: WarmupParams, env: EnvParams, replicate: int
     m = _warmup(model, max_steps=p.max_steps, lr=p.lr, patience=p.patience, min_delta=p.min_delta, on_round_end=on_round)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    tmp = out / f".model.zip.tmp-{os.getpid()}.zip"
-    model.save(str(tmp))
-    os.replace(tmp, out / "model.zip")
+    save_model(model, out / "model.zip")
     save_policy(model.policy, out / "policy.pt")
     metrics = {"seed": replicate, "time_s": round(time.perf_counter() - t0, 1), **{k: v for k, v in m.items() if k != "history"}}
     write_json(out / "metrics.json", without_wall_clock(metrics))
@@ -440,9 +472,7 @@ def train_sac_her_mega(*, p: SACParams, env: EnvParams, replicate: int, out_dir:
     )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    tmp = out / f".model.tmp-{os.getpid()}.zip"
-    model.save(str(tmp), exclude=["replay_buffer", "mega_callback"])
-    os.replace(tmp, out / "model.zip")
+    save_model(model, out / "model.zip", exclude=["replay_buffer", "mega_callback"])
     metrics = {"seed": replicate, "total_steps": int(model.num_timesteps), "time_s": round(time.perf_counter() - t0, 1)}
     write_json(out / "metrics.json", without_wall_clock(metrics))
     return {"metrics": metrics}

@@ -18,6 +18,14 @@ def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:
     return run_in(cmd, cwd, env, timeout=1200)
 
 
+def _lock(d: Path) -> dict:
+    return yaml.safe_load((d / "dvc.lock").read_text())["stages"]
+
+
+def _out_hash(lock: dict, stage: str) -> list:
+    return [o.get("md5") for o in lock[stage]["outs"]]
+
+
 @pytest.fixture(scope="module")
 def repo(tmp_path_factory) -> tuple[Path, dict[str, str]]:
     d = tmp_path_factory.mktemp("pipeline")
@@ -46,22 +54,30 @@ def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo):
     # the same params write the same artifacts: forced re-runs change no output a later stage reads
     # (timings stay in metrics/), so nothing after them is stale
     bc_before = (d / "models/bc/seed_0/policy.pt").read_bytes()
-    _run(["dvc", "repro", "-f", "-s", "refine_demos", "pretrain_bc"], d, env)
+    warm_before = (d / "models/warmup/seed_0/model.zip").read_bytes()
+    _run(["dvc", "repro", "-f", "-s", "refine_demos", "pretrain_bc", "warmup_value"], d, env)
     assert "up to date" in _run(["dvc", "status"], d, env).lower()
     assert (d / "models/bc/seed_0/policy.pt").read_bytes() == bc_before
+    assert (d / "models/warmup/seed_0/model.zip").read_bytes() == warm_before
     assert "train_time_s" not in json.loads((d / "models/bc/seed_0/metrics.json").read_text())
 
-    # one curriculum key changes: only GCPO training (all variants that read it) and what follows
+    # curriculum keys (kappa, N) change: only GCPO training (all variants that read it) and what follows
     params = yaml.safe_load((d / "params.yaml").read_text())
     params["train_gcpo"]["curriculum"]["kappa"] = 0.99
+    params["train_gcpo"]["curriculum"]["n_eval_goals"] = 12  # N: the mixture is fitted after the first round
     (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     status = _run(["dvc", "status"], d, env)
     assert "train_gcpo@gcpo" in status and "collect_demos" not in status
+    lock_before = _lock(d)
     second = stages_ran(_run(["dvc", "repro"], d, env))
     assert second, "nothing re-ran"
     assert all(s.startswith(("train_gcpo", "evaluate@", "report")) for s in second), second
     assert not second & {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value", "train_sac_her_mega", "evaluate@bc", "evaluate@sac_her_mega"}
-    assert {"train_gcpo@gcpo", "evaluate@gcpo"} <= second
+    assert "train_gcpo@gcpo" in second
+    # outputs are byte-reproducible, so an evaluation re-runs exactly when its trained policy changed
+    for variant in ("gcpo", "gcpo_no_curriculum"):
+        changed = _out_hash(lock_before, f"train_gcpo@{variant}") != _out_hash(_lock(d), f"train_gcpo@{variant}")
+        assert (f"evaluate@{variant}" in second) == changed, (variant, changed, second)
 
     # the demonstration fraction re-runs from pretrain_bc on, never the demonstration stages
     params["pretrain_bc"]["fraction"] = 0.5
