@@ -83,7 +83,7 @@ train_gcpo:               # KL-regularised PPO + online self-curriculum (Algorit
     ent_coef: 0.0
     vf_coef: 0.5
     max_grad_norm: 0.5
-    kl_coef: 0.001
+    kl_coef: 0.01           # lambda; the paper's 1e-3 (profiles/paper.yaml) lets 1.6M steps drift far from BC
     log_std: -1.6           # log of the initial action std (with gSDE: the mean over the BC policy's states)
     reward_scale: 0.01
     use_sde: true           # gSDE exploration, as the paper's PPO (Table 6b); false: SB3's diagonal noise

@@ -46,6 +46,7 @@ def test_paper_profile_is_the_papers_setting():
     ppo = load_section(TrainParams, "train_gcpo", params=raw).ppo
     assert (ppo.total_steps, ppo.batch_size, ppo.lr) == (200_000_000, 4096, 1e-4)
     assert ppo.use_sde and ppo.sde_sample_freq == -1  # Table 6b: use_sde True
+    assert ppo.kl_coef == 1e-3 and ppo.lr_schedule == "constant"  # appendix C: lambda = 1e-3 in every experiment
     assert set(raw) == set(read_params("params.yaml")), "the profile must hold every section"
 
 
