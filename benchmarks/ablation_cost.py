@@ -49,6 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     env = make_pipeline_repo(d, params)
 
     full_s, full_stages = _timed_repro(d, env)
+    # the first figure at once (stderr), so that a long run that is stopped later still leaves it
+    print(json.dumps({"repo": str(d), "full_repro_s": round(full_s, 1), "full_stages": full_stages}),
+          file=sys.stderr, flush=True)
     run_in(["git", "add", "-A"], d, env)
     run_in(["git", "commit", "-qm", "full run"], d, env)
 

@@ -81,8 +81,8 @@ def run(
     steps = tp.ppo.total_steps if steps is None else steps
     eval_p = replace(load_section(EvaluateParams, "evaluate", params), n_goals=n_goals, seed=777)
     goals = pl.evaluation_goals(eval_p, env)
-    model, cb = pl.gcpo_model(variant="gcpo", init_dir=str(Path(models) / "warmup" / f"seed_{replicate}"),
-                              p=tp, env=env, replicate=replicate)
+    model, cb, _ = pl.gcpo_model(variant="gcpo", init_dir=str(Path(models) / "warmup" / f"seed_{replicate}"),
+                                 p=tp, env=env, replicate=replicate)
     curve = []
 
     def evaluate() -> None:

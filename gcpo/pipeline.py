@@ -8,6 +8,7 @@ refinement (:mod:`gcpo.demos.irpo`) calls the same functions with its own budget
 
 from __future__ import annotations
 
+import io
 import json
 import multiprocessing as mp
 import os
@@ -179,9 +180,10 @@ def save_model(model, path: str | Path, *, exclude: Sequence[str] = ()) -> None:
     import zipfile
 
     path = Path(path)
-    raw = path.with_name(f".{path.name}.raw-{os.getpid()}.zip")
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}.zip")
-    model.save(str(raw), exclude=[*exclude, "ep_info_buffer", "ep_success_buffer", "start_time"])
+    raw = io.BytesIO()
+    model.save(raw, exclude=[*exclude, "ep_info_buffer", "ep_success_buffer", "start_time"])
+    raw.seek(0)
     with zipfile.ZipFile(raw) as src, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as dst:
         for info in src.infolist():
             body = src.read(info.filename)
@@ -190,7 +192,6 @@ def save_model(model, path: str | Path, *, exclude: Sequence[str] = ()) -> None:
             entry = zipfile.ZipInfo(info.filename, date_time=(1980, 1, 1, 0, 0, 0))
             entry.compress_type = info.compress_type
             dst.writestr(entry, body)
-    raw.unlink()
     os.replace(tmp, path)
 
 
@@ -362,7 +363,7 @@ def gcpo_model(
     """The KL-PPO model and curriculum callback that ``train_gcpo`` trains: built from ``p``
     (after ``variant_params``), loaded from the warmed-up model in ``init_dir`` (or, from
     scratch, with gSDE calibrated to the same initial action std), seeded from ``stage`` and
-    ``replicate``. Returns ``(model, callback)``."""
+    ``replicate``. Returns ``(model, callback, params)``, ``params`` being ``p`` after the variant's changes."""
     from gcpo.rl import CurriculumCallback, KLRegularizedPPO
 
     p = variant_params(variant, p)
@@ -380,7 +381,7 @@ def gcpo_model(
         curriculum=curriculum, env_kwargs=env.env_kwargs(), eval_freq=p.curriculum.eval_freq,
         n_eval_goals=p.curriculum.n_eval_goals, seed=seed + 2, n_eval_envs=8,
     )
-    return model, cb
+    return model, cb, p
 
 
 def train_gcpo(
@@ -392,9 +393,8 @@ def train_gcpo(
     from stable_baselines3.common.callbacks import BaseCallback
 
     torch.set_num_threads(1)
-    model, cb = gcpo_model(variant=variant, init_dir=init_dir, p=p, env=env, replicate=replicate,
-                           expert_goals=expert_goals, stage=stage)
-    p = variant_params(variant, p)
+    model, cb, p = gcpo_model(variant=variant, init_dir=init_dir, p=p, env=env, replicate=replicate,
+                              expert_goals=expert_goals, stage=stage)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     total = p.ppo.total_steps
