@@ -18,12 +18,10 @@ def _plt():
 
 
 def _save(fig, path: Path) -> None:
-    import os
+    from gcpo.files import atomic_write
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
+    # the temporary name keeps the suffix: matplotlib picks the format from it
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, bbox_inches="tight"), suffix=path.suffix)
     _plt().close(fig)
 
 

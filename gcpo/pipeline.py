@@ -21,6 +21,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from gcpo.files import atomic_write, zip_entry
 from gcpo.config import BCParams, CurriculumParams, EnvParams, EvaluateParams, PPOParams, SACParams, TrainParams, WarmupParams
 
 STAGE_OFFSETS: dict[str, int] = {
@@ -68,11 +69,8 @@ def commit_dir(tmp: Path, final: Path) -> None:
 
 def write_json(path: str | Path, obj: Any) -> None:
     """Write JSON atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n")
-    os.replace(tmp, path)
+    text = json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n"
+    atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 WALL_CLOCK_KEYS: frozenset[str] = frozenset({"time_s", "train_time_s", "steps_per_s", "wall_s"})
@@ -88,15 +86,12 @@ def without_wall_clock(metrics: Mapping[str, Any]) -> dict[str, Any]:
 
 def write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None) -> None:
     """Write rows as CSV atomically (for ``dvc plots``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     cols = list(columns) if columns is not None else (list(rows[0].keys()) if rows else [])
     lines = [",".join(cols)]
     for r in rows:
         lines.append(",".join(_csv_cell(r.get(c)) for c in cols))
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
+    text = "\n".join(lines) + "\n"
+    atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def _csv_cell(v: Any) -> str:
@@ -155,10 +150,7 @@ def load_policy(path: str | Path):
 
 
 def save_policy(policy, path: str | Path) -> None:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    policy.save(str(tmp))
-    os.replace(tmp, path)
+    atomic_write(path, lambda tmp: policy.save(str(tmp)))
 
 
 def _reproducible_sb3_data(body: bytes) -> bytes:
@@ -179,20 +171,20 @@ def save_model(model, path: str | Path, *, exclude: Sequence[str] = ()) -> None:
     same params write the same bytes and DVC sees an unchanged output."""
     import zipfile
 
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}.zip")
     raw = io.BytesIO()
     model.save(raw, exclude=[*exclude, "ep_info_buffer", "ep_success_buffer", "start_time"])
     raw.seek(0)
-    with zipfile.ZipFile(raw) as src, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as dst:
-        for info in src.infolist():
-            body = src.read(info.filename)
-            if info.filename == "data":
-                body = _reproducible_sb3_data(body)
-            entry = zipfile.ZipInfo(info.filename, date_time=(1980, 1, 1, 0, 0, 0))
-            entry.compress_type = info.compress_type
-            dst.writestr(entry, body)
-    os.replace(tmp, path)
+
+    def write(tmp: Path) -> None:
+        with zipfile.ZipFile(raw) as src, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as dst:
+            for info in src.infolist():
+                body = src.read(info.filename)
+                if info.filename == "data":
+                    body = _reproducible_sb3_data(body)
+                entry = zip_entry(info.filename, info.compress_type)
+                dst.writestr(entry, body)
+
+    atomic_write(path, write, suffix=".zip")
 
 
 def learning_rate(ppo: PPOParams) -> float | Callable[[float], float]:

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -25,6 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gcpo.config import CollectParams, ParamsError, grid_axis, load_section, make_grid, to_dict  # noqa: E402
+from gcpo.files import atomic_write  # noqa: E402
 
 SECTION = "collect_demos"
 
@@ -67,10 +67,8 @@ def validate(params_path: str):
 
 
 def _write_json(path: Path, data: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    text = json.dumps(data, indent=2, sort_keys=True) + "\n"
+    atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def run(args: argparse.Namespace, params: CollectParams, goals) -> dict:

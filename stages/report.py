@@ -14,6 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gcpo import pipeline as pl  # noqa: E402
 from gcpo.config import BCParams, EnvParams, load_section, load_seeds, read_params  # noqa: E402
+from gcpo.files import atomic_write  # noqa: E402
 from gcpo.stage_cli import parser, run_stage  # noqa: E402
 
 FIGURES = [
@@ -89,10 +90,8 @@ def main() -> None:
         "",
         *links,
     ]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text("\n".join(text) + "\n")
-    tmp.replace(out)
+    body = "\n".join(text) + "\n"
+    atomic_write(out, lambda tmp: tmp.write_text(body))
     print("\n".join(text[:12]))
 
 

@@ -29,6 +29,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from gcpo.demos.dataset import read_npz, write_npz
+from gcpo.files import atomic_write
 from gcpo.demos.rollout import (
     REASON_CODE,
     REASONS,
@@ -286,10 +287,9 @@ def collect(
             stale.unlink(missing_ok=True)
         manifest = directory / "key.json"
         if not manifest.exists():
-            tmp = manifest.with_name(f"key.json.tmp{os.getpid()}")
             doc = {"key": key, "n_goals": n, "chunk_size": chunk_size, "controller": list(spec[:2])}
-            tmp.write_text(json.dumps(doc, default=repr))
-            os.replace(tmp, manifest)
+            text = json.dumps(doc, default=repr)
+            atomic_write(manifest, lambda tmp: tmp.write_text(text))
 
     results: dict[int, dict[str, np.ndarray]] = {}
     todo = []

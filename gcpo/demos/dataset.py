@@ -53,6 +53,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from gcpo.files import atomic_write, zip_entry
 from gcpo.demos.rollout import REASON_CODE, REASONS, Episode
 
 FORMAT = "gcpo-demoset"
@@ -106,25 +107,19 @@ def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray], *, atomic: boo
     With ``atomic`` the file is written to a temporary name next to ``path`` and moved into place
     with ``os.replace``, so ``path`` is either the old file, the complete new one, or absent.
     """
-    path = Path(path)
-    target = path.with_name(f"{path.name}.tmp{os.getpid()}") if atomic else path
-    try:
+    def write(target: Path) -> None:
         with open(target, "wb") as fh:
             with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
                 for name, a in arrays.items():
-                    info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-                    info.compress_type = zipfile.ZIP_STORED
-                    info.external_attr = 0o644 << 16
-                    with zf.open(info, "w", force_zip64=True) as f:
+                    with zf.open(zip_entry(f"{name}.npy"), "w", force_zip64=True) as f:
                         np.lib.format.write_array(f, np.asarray(a), allow_pickle=False)
             fh.flush()
             os.fsync(fh.fileno())
-        if atomic:
-            os.replace(target, path)
-    except BaseException:
-        if atomic:
-            Path(target).unlink(missing_ok=True)
-        raise
+
+    if atomic:
+        atomic_write(path, write)
+    else:
+        write(Path(path))
 
 
 def read_npz(path: str | Path) -> dict[str, np.ndarray]:

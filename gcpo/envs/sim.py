@@ -1,9 +1,13 @@
 """A thin, fast wrapper around JSBSim's F-16, and the protocol the env needs from a simulator.
 
-The model is loaded once per simulator; every reset afterwards is an *exact* reset
-(``reset_to_initial_conditions`` + engine restart + trim), which is bit-identical to a freshly
-loaded and trimmed model and costs ~6-8 ms instead of a full load. Property reads and writes
-go through cached ``FGPropertyNode`` handles rather than string lookups.
+The model is loaded and trimmed once per simulator. The trim's solution (body velocities,
+attitude and the trimmed commands) becomes the simulator's initial condition, and every reset,
+the first one included, restores it: ``reset_to_initial_conditions`` with that condition, the
+trimmed commands, the engine restarted, and ten initialisation passes in JSBSim's trim mode
+(what the trim's last iteration does, so the flight-control filters and the engine start
+settled). A reset costs ~0.6 ms instead of the ~13 ms of a trim, and every episode of every
+simulator starts from the bit-identical state. Property reads and writes go through cached
+``FGPropertyNode`` handles rather than string lookups.
 """
 
 from __future__ import annotations
@@ -91,8 +95,11 @@ class JSBSimF16:
         if not self.fdm.run_ic():
             raise RuntimeError("JSBSim run_ic failed")
         self._trim()
+        self._capture_trim()
+        for model in self._INERT_MODELS:
+            self.fdm[f"simulation/models/{model}/enabled"] = 0
+        self._restore_trim()
         self._trim_action = self.read_action()
-        self._first_reset = True
 
     def _set_ic(self) -> None:
         ic = self.initial
@@ -103,7 +110,43 @@ class JSBSimF16:
         self.fdm["ic/phi-deg"] = 0.0
 
     def _trim(self) -> None:
-        self.fdm.do_trim(1)  # full longitudinal trim
+        self.fdm.do_trim(1)  # full trim
+
+    # the trim's solution: the attitude and body velocities it found, and its commands
+    _TRIM_IC = (("ic/phi-rad", "attitude/phi-rad"), ("ic/theta-rad", "attitude/theta-rad"),
+                ("ic/psi-true-rad", "attitude/psi-rad"), ("ic/u-fps", "velocities/u-fps"),
+                ("ic/v-fps", "velocities/v-fps"), ("ic/w-fps", "velocities/w-fps"))  # fmt: skip
+    _TRIM_COMMANDS = ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm",
+                      "fcs/pitch-trim-cmd-norm", "fcs/throttle-cmd-norm")  # fmt: skip
+    _INERT_MODELS = ("FGGroundReactions", "FGExternalReactions", "FGBuoyantForces", "FGInput")
+    """JSBSim models switched off after the trim: they add nothing in the air (no gear contact,
+    no external or buoyant forces, no socket input; trajectories are bit-identical without them)
+    and the landing gear alone cost 13 % of a step. An episode ends at altitude 0 m, so the gear
+    is missed only in the last steps before a crash."""
+    _SETTLE_PASSES = 10
+    """initialisation passes in trim mode per restore: 1 leaves the pitch channel unsettled, and
+    below 8 the previous episode still shows in the last bits of the aerodynamic rates"""
+
+    def _capture_trim(self) -> None:
+        """Make the freshly trimmed state the initial condition that every reset restores."""
+        fdm = self.fdm
+        solution = [(ic, fdm[prop]) for ic, prop in self._TRIM_IC]  # read all before writing any
+        for ic, value in solution:  # attitude first: the body velocities are set in its frame
+            fdm[ic] = value
+        self._commands = [(name, fdm[name]) for name in self._TRIM_COMMANDS]
+
+    def _restore_trim(self) -> None:
+        fdm = self.fdm
+        fdm.reset_to_initial_conditions(0)
+        for name, value in self._commands:
+            fdm[name] = value
+        fdm["propulsion/set-running"] = -1
+        fdm.set_trim_status(True)
+        try:
+            for _ in range(self._SETTLE_PASSES):
+                fdm.run_ic()
+        finally:
+            fdm.set_trim_status(False)
 
     @property
     def trim_action(self) -> np.ndarray:
@@ -113,13 +156,7 @@ class JSBSimF16:
         return np.array([n.get_double_value() for n in self._action_nodes], dtype=np.float64)
 
     def reset(self) -> np.ndarray:
-        if self._first_reset:
-            # the constructor left the model freshly trimmed: nothing to do
-            self._first_reset = False
-        else:
-            self.fdm.reset_to_initial_conditions(0)
-            self.fdm["propulsion/set-running"] = -1
-            self._trim()
+        self._restore_trim()
         return self.state()
 
     def state(self) -> np.ndarray:
