@@ -125,16 +125,10 @@ class PolicyController:
         self.path = str(path)
         self.policy = load_policy(self.path)
         self.policy.set_training_mode(False)
-        from stable_baselines3.common.distributions import DiagGaussianDistribution
-        from stable_baselines3.common.policies import ActorCriticPolicy
+        from gcpo.rl.policies import deterministic_actor
 
-        self._gaussian = (
-            isinstance(self.policy, ActorCriticPolicy)
-            and type(self.policy.action_dist) is DiagGaussianDistribution
-            and hasattr(self.policy, "pi_features_extractor")
-            and type(self.policy)._predict is ActorCriticPolicy._predict
-            and type(self.policy).get_distribution is ActorCriticPolicy.get_distribution
-        )
+        # the distribution's mode is its mean: skip building it (~35 % faster)
+        self._actor = deterministic_actor(self.policy)
 
     def reset(self, goal: np.ndarray) -> None:  # a policy is stateless
         pass
@@ -145,9 +139,8 @@ class PolicyController:
         th = self._th
         x = th.as_tensor(encode_observation(obs)[None, :])
         with th.no_grad():
-            if self._gaussian:  # the distribution's mode is its mean: skip building it (~35 % faster)
-                pol = self.policy
-                a = pol.action_net(pol.mlp_extractor.forward_actor(pol.extract_features(x, pol.pi_features_extractor)))
+            if self._actor is not None:
+                a = self._actor(x)
             else:
                 a = self.policy._predict(x, deterministic=True)
         a = a.cpu().numpy().reshape(-1)

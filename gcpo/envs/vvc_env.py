@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable, Literal, Sequence
 
 import gymnasium as gym
@@ -165,6 +166,8 @@ class VelocityVectorControlEnv(gym.Env):
         )
         self.action_space = spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32)
         self._goal = np.zeros(3, dtype=np.float64)
+        self._goal_list = [0.0, 0.0, 0.0]
+        self._goal32 = np.zeros(3, dtype=np.float32)
         self._state = np.zeros(8, dtype=np.float64)
         self._steps = 0
         self._under = 0
@@ -209,6 +212,8 @@ class VelocityVectorControlEnv(gym.Env):
                 f"low={list(self.goal_space.low)}, high={list(self.goal_space.high)}"
             )
         self._goal = goal
+        self._goal_list = goal.tolist()
+        self._goal32 = goal.astype(np.float32)
         self._state = self.sim.reset()
         self._steps = 0
         self._under = 0
@@ -228,22 +233,21 @@ class VelocityVectorControlEnv(gym.Env):
         state = self.sim.step(a)
         self._steps += 1
         reason: str | None = None
-        if not np.isfinite(state).all():
+        # plain floats from here on: math on numpy scalars costs several times more
+        phi, theta, psi, v, mu, chi, p, h = state.tolist()
+        if not math.isfinite(phi + theta + psi + v + mu + chi + p + h):
             reason = "sim_diverged"  # keep the last finite state for the observation
             d = float("nan")
         else:
             self._state = state
-            d = self._distance()
+            g0, g1, g2 = self._goal_list
+            d = goal_distance_scalar(v, mu, chi, g0, g1, g2, self.distance_params)
             self._under = self._under + 1 if d < self.delta else 0
             if self._under >= self.n_r:
                 reason = "success"
-            elif state[STATE_INDEX["h"]] < 0.0:
+            elif h < 0.0:
                 reason = "crash"
-            elif (
-                state[STATE_INDEX["v"]] > self.MAX_SPEED_MPS
-                or state[STATE_INDEX["v"]] < self.MIN_SPEED_MPS
-                or abs(state[STATE_INDEX["p"]]) > self.MAX_ROLL_RATE_DPS
-            ):
+            elif v > self.MAX_SPEED_MPS or v < self.MIN_SPEED_MPS or abs(p) > self.MAX_ROLL_RATE_DPS:
                 reason = "extreme_state"
         terminated = reason is not None
         truncated = not terminated and self._steps >= self.max_episode_steps
@@ -287,8 +291,9 @@ class VelocityVectorControlEnv(gym.Env):
 
     # ------------------------------------------------------------------ helpers
     def _distance(self) -> float:
-        s, g = self._state, self._goal
-        return goal_distance_scalar(s[3], s[4], s[5], g[0], g[1], g[2], self.distance_params)
+        _, _, _, v, mu, chi, _, _ = self._state.tolist()
+        g0, g1, g2 = self._goal_list
+        return goal_distance_scalar(v, mu, chi, g0, g1, g2, self.distance_params)
 
     def _achieved(self) -> np.ndarray:
         s = self._state
@@ -296,4 +301,4 @@ class VelocityVectorControlEnv(gym.Env):
 
     def _obs(self) -> dict[str, np.ndarray]:
         state = np.minimum(np.maximum(self._state, _STATE_LOW64), _STATE_HIGH64).astype(np.float32)
-        return {"observation": state, "achieved_goal": state[3:6].copy(), "desired_goal": self._goal.astype(np.float32)}
+        return {"observation": state, "achieved_goal": state[3:6].copy(), "desired_goal": self._goal32.copy()}

@@ -29,6 +29,7 @@ from stable_baselines3.common.policies import BasePolicy
 
 from gcpo.envs.encoding import encode_observation
 from gcpo.envs.vvc_env import VelocityVectorControlEnv
+from gcpo.rl.policies import deterministic_actor
 
 
 @dataclass
@@ -150,6 +151,7 @@ class GoalEvaluator:
             raise ValueError(f"goal {bad.tolist()} lies outside the {self.goal_space.name} goal space")
         delta = self.delta
         gen = th.Generator(device=policy.device).manual_seed(int(seed)) if not deterministic else None
+        actor = deterministic_actor(policy) if deterministic and raw_actor is None else None
         low = policy.action_space.low
         high = policy.action_space.high
 
@@ -197,11 +199,12 @@ class GoalEvaluator:
                 else:
                     feats = th.as_tensor(encode_observation(batch), device=policy.device)
                     with th.no_grad():
-                        dist = policy.get_distribution(feats)
-                        if deterministic:
-                            act_t = dist.get_actions(deterministic=True)
+                        if actor is not None:  # the mean, without building the distribution
+                            act_t = actor(feats)
+                        elif deterministic:
+                            act_t = policy.get_distribution(feats).get_actions(deterministic=True)
                         else:  # the per-step marginal Gaussian, sampled from a private generator
-                            normal = dist.distribution
+                            normal = policy.get_distribution(feats).distribution
                             noise = th.randn(normal.mean.shape, generator=gen, device=policy.device)
                             act_t = normal.mean + normal.stddev * noise
                     acts = np.clip(act_t.cpu().numpy(), low, high)

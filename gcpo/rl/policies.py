@@ -56,6 +56,36 @@ def set_log_std(policy: ActorCriticPolicy, value: float) -> None:
         policy.log_std.fill_(float(value))
 
 
+def deterministic_actor(policy: Any) -> Callable[[th.Tensor], th.Tensor] | None:
+    """The deterministic action of ``policy`` as one pass through its actor, without building
+    the action distribution (about a third of a small batch's forward pass), or None where that
+    is not exact.
+
+    For SB3's ``ActorCriticPolicy`` with a diagonal Gaussian or gSDE and no squashing, the mode of
+    the distribution is its mean, ``action_net(latent_pi)``: the same tensor, bit for bit, as
+    ``policy._predict(obs, deterministic=True)``. Call it under ``torch.no_grad()``.
+    """
+    from stable_baselines3.common.distributions import DiagGaussianDistribution, StateDependentNoiseDistribution
+
+    if not isinstance(policy, ActorCriticPolicy) or policy.squash_output:
+        return None
+    dist = policy.action_dist
+    if type(dist) is StateDependentNoiseDistribution:
+        if dist.bijector is not None:
+            return None
+    elif type(dist) is not DiagGaussianDistribution:
+        return None
+    cls = type(policy)
+    if cls._predict is not ActorCriticPolicy._predict or cls.get_distribution is not ActorCriticPolicy.get_distribution:
+        return None  # a subclass that acts otherwise
+
+    def actor(obs: th.Tensor) -> th.Tensor:
+        features = policy.extract_features(obs, policy.pi_features_extractor)
+        return policy.action_net(policy.mlp_extractor.forward_actor(features))
+
+    return actor
+
+
 class InfoCopyDummyVecEnv(DummyVecEnv):
     """SB3's ``DummyVecEnv`` with a shallow copy of the step infos instead of a ``deepcopy``.
 
