@@ -13,7 +13,10 @@ policies' ``Normal`` distributions at the minibatch's observations; also valid f
 action distribution is a state-dependent diagonal Gaussian). Rewards are left untouched.
 
 With ``kl_coef == 0`` the KL is only computed for logging (under ``no_grad``) and the update is
-*bit-identical* to SB3's ``PPO.train`` for the same seed (tested).
+*bit-identical* to SB3's ``PPO.train`` for the same seed (tested). With gSDE, SB3's ``train``
+also redraws exploration matrices for every minibatch that neither the loss nor the next rollout
+uses; they are not drawn here, so the first update is still bit-identical (tested) and later
+rollouts draw other (equally distributed) noise.
 """
 
 from __future__ import annotations
@@ -301,8 +304,10 @@ class KLRegularizedPPO(PPO):
                 if isinstance(self.action_space, spaces.Discrete):
                     actions = rollout_data.actions.long().flatten()
 
-                if self.use_sde:
-                    self.policy.reset_noise(self.batch_size)
+                # (SB3 redraws the gSDE noise matrices here, batch_size x latent x actions normals
+                # per minibatch, 3 % of a training step: the loss does not use them, since
+                # log-probabilities and entropy depend on log_std only, and the next rollout draws
+                # its own, so they are not drawn here)
 
                 values, log_prob, entropy, distribution = evaluate_actions_with_distribution(
                     self.policy, rollout_data.observations, actions

@@ -16,6 +16,16 @@ def _learn(cls, env_kwargs, steps=256, **kw):
     return model
 
 
+def test_kl_coef_zero_with_gsde_first_update_is_plain_ppo(env_kwargs):
+    # one rollout (2 envs x 64 steps), one update: SB3's unused noise draws in train() come after
+    # everything the update reads, so the weights agree bit for bit
+    plain = _learn(PPO, env_kwargs, steps=128, use_sde=True)
+    kl0 = _learn(KLRegularizedPPO, env_kwargs, steps=128, use_sde=True, kl_coef=0.0)
+    a, b = plain.policy.state_dict(), kl0.policy.state_dict()
+    for k in a:
+        assert th.equal(a[k], b[k]), k
+
+
 def test_kl_coef_zero_is_plain_ppo_bit_identical(env_kwargs):
     plain = _learn(PPO, env_kwargs)
     kl0 = _learn(KLRegularizedPPO, env_kwargs, kl_coef=0.0)
