@@ -1,6 +1,7 @@
 # The GCPO pipeline. Every stage lists exactly the params sections it reads, so that an edit
 # re-runs only what depends on it:
-#   train_gcpo.curriculum.*   -> train_gcpo@*, train_gcpo_no_pretrain, evaluate@*, report
+#   train_gcpo.curriculum.*   -> train_gcpo@gcpo, train_gcpo_no_pretrain (and train_gcpo@gcpo_no_curriculum
+#                                for N and eval_freq), their evaluate@*, report
 #   pretrain_bc.fraction      -> pretrain_bc and everything after it, never the demonstrations
 #   collect_demos.grid        -> everything
 # Every stage depends on gcpo/config.py: the defaults of keys a params section leaves out live there.
@@ -115,9 +116,13 @@ stages:
           y: explained_variance
 
   train_gcpo:
-    foreach: [gcpo, gcpo_no_curriculum]
+    # GCPO w/o curriculum (uniform goals) reads only N and eval_freq of the curriculum section, so a
+    # kappa, sampler or mixture ablation does not re-run it (tests/rl/test_no_curriculum_params.py)
+    foreach:
+      gcpo: {cur_a: train_gcpo.curriculum, cur_b: train_gcpo.curriculum}
+      gcpo_no_curriculum: {cur_a: train_gcpo.curriculum.n_eval_goals, cur_b: train_gcpo.curriculum.eval_freq}
     do:
-      cmd: python stages/train_gcpo.py --variant ${item} --params params.yaml --init models/warmup --demos data/demos/d0 --out models/${item} --metrics metrics/train_gcpo/${item}.json --plots plots/train_gcpo/${item}
+      cmd: python stages/train_gcpo.py --variant ${key} --params params.yaml --init models/warmup --demos data/demos/d0 --out models/${key} --metrics metrics/train_gcpo/${key}.json --plots plots/train_gcpo/${key}
       deps:
         - models/warmup
         - data/demos/d0
@@ -127,28 +132,30 @@ stages:
         - gcpo/curriculum
         - gcpo/pipeline.py
       params:
-        - train_gcpo
+        - train_gcpo.ppo
+        - ${item.cur_a}
+        - ${item.cur_b}
         - env
         - seeds
       outs:
-        - models/${item}
+        - models/${key}
       metrics:
-        - metrics/train_gcpo/${item}.json:
+        - metrics/train_gcpo/${key}.json:
             cache: false
       plots:
-        - plots/train_gcpo/${item}/curve.csv:
+        - plots/train_gcpo/${key}/curve.csv:
             cache: false
             x: timesteps
             y: eval_success_rate
-        - plots/train_gcpo/${item}/goals.csv:
+        - plots/train_gcpo/${key}/goals.csv:
             cache: false
             x: timesteps
             y: mu
-        - plots/train_gcpo/${item}/success.png:
+        - plots/train_gcpo/${key}/success.png:
             cache: false
-        - plots/train_gcpo/${item}/difficulty.png:
+        - plots/train_gcpo/${key}/difficulty.png:
             cache: false
-        - plots/train_gcpo/${item}/goals.png:
+        - plots/train_gcpo/${key}/goals.png:
             cache: false
 
   train_gcpo_no_pretrain:
