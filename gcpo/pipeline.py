@@ -21,8 +21,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from gcpo.files import atomic_write, zip_entry
 from gcpo.config import BCParams, CurriculumParams, EnvParams, EvaluateParams, PPOParams, SACParams, TrainParams, WarmupParams
+from gcpo.files import atomic_write, zip_entry
 
 STAGE_OFFSETS: dict[str, int] = {
     "pretrain_bc": 11,

@@ -29,7 +29,6 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from gcpo.demos.dataset import read_npz, write_npz
-from gcpo.files import atomic_write
 from gcpo.demos.rollout import (
     REASON_CODE,
     REASONS,
@@ -41,6 +40,7 @@ from gcpo.demos.rollout import (
     make_env,
     run_episode,
 )
+from gcpo.files import atomic_write
 
 CHUNK_FORMAT = "gcpo-collect-chunk/1"
 """version tag of the chunk files (part of the key)"""

@@ -53,8 +53,8 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from gcpo.files import atomic_write, zip_entry
 from gcpo.demos.rollout import REASON_CODE, REASONS, Episode
+from gcpo.files import atomic_write, zip_entry
 
 FORMAT = "gcpo-demoset"
 VERSION = 1
