@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from gcpo.envs.goals import DistanceParams, GoalSpace, get_goal_space, goal_distance, goal_distance_scalar
-from gcpo.envs.props import ACTION_HIGH, ACTION_LOW, STATE_HIGH, STATE_INDEX, STATE_LOW
+from gcpo.envs.props import ACTION_HIGH, ACTION_LOW, STATE_HIGH, STATE_LOW
 from gcpo.envs.sim import JSBSimF16, Simulator
 
 RewardType = Literal["MR", "NMR"]
@@ -218,7 +218,7 @@ class VelocityVectorControlEnv(gym.Env):
         self._steps = 0
         self._under = 0
         self._done = False
-        d = self._distance()
+        d = self._distance(*self._state[3:6].tolist())
         return self._obs(), {"distance": d, "goal": self._goal.copy()}
 
     def step(self, action):
@@ -240,8 +240,7 @@ class VelocityVectorControlEnv(gym.Env):
             d = float("nan")
         else:
             self._state = state
-            g0, g1, g2 = self._goal_list
-            d = goal_distance_scalar(v, mu, chi, g0, g1, g2, self.distance_params)
+            d = self._distance(v, mu, chi)
             self._under = self._under + 1 if d < self.delta else 0
             if self._under >= self.n_r:
                 reason = "success"
@@ -290,8 +289,8 @@ class VelocityVectorControlEnv(gym.Env):
         return float(r) if np.ndim(r) == 0 else r.astype(np.float64)
 
     # ------------------------------------------------------------------ helpers
-    def _distance(self) -> float:
-        _, _, _, v, mu, chi, _, _ = self._state.tolist()
+    def _distance(self, v: float, mu: float, chi: float) -> float:
+        """``d`` between the velocity vector ``(v, mu, chi)`` (plain floats) and the goal."""
         g0, g1, g2 = self._goal_list
         return goal_distance_scalar(v, mu, chi, g0, g1, g2, self.distance_params)
 
