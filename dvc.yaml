@@ -4,7 +4,10 @@
 #                                for N and eval_freq), their evaluate@*, report
 #   pretrain_bc.fraction      -> pretrain_bc and everything after it, never the demonstrations
 #   collect_demos.grid        -> everything
-# Every stage depends on gcpo/config.py: the defaults of keys a params section leaves out live there.
+# Every key of a section is required (gcpo/config.py validates them); speed-only keys (SPEED_KNOBS) are never declared.
+# Code deps are each stage's import closure (every gcpo file its script can import, function-level
+# imports included; a folder only when all of it is in the closure): `python -m gcpo.codedeps` checks
+# them, `python -m gcpo.codedeps --write` regenerates them, tests/test_codedeps.py fails on a missing one.
 # Main chain:  dvc repro evaluate@gcpo      Whole comparison:  dvc repro
 
 stages:
@@ -12,15 +15,33 @@ stages:
     cmd: python stages/collect_demos.py --params params.yaml --out data/demos/d0 --metrics metrics/collect_demos.json --plots plots/collect_demos
     deps:
       - stages/collect_demos.py
+      - gcpo/__init__.py
+      - gcpo/codedeps.py
       - gcpo/config.py
-      - gcpo/envs
-      - gcpo/demos/pid.py
-      - gcpo/demos/rollout.py
+      - gcpo/demos/__init__.py
       - gcpo/demos/collect.py
       - gcpo/demos/dataset.py
       - gcpo/demos/mirror.py
-    params:
-      - collect_demos
+      - gcpo/demos/pid.py
+      - gcpo/demos/rollout.py
+      - gcpo/determinism.py
+      - gcpo/envs
+      - gcpo/files.py
+      - gcpo/plotting.py
+      - gcpo/quality.py
+      - gcpo/rl
+      - gcpo/stage_cli.py
+    params:               # not n_workers / chunk_size: speed only, the same bytes for any value
+      - collect_demos.seed
+      - collect_demos.demonstrator
+      - collect_demos.goal_space
+      - collect_demos.reward_type
+      - collect_demos.max_episode_steps
+      - collect_demos.grid
+      - collect_demos.mirror
+      - env.delta         # the demonstrations are judged with the task's tolerance, look-back and
+      - env.n_r           # failure penalty; their goal space, reward and T_max are collect_demos'
+      - env.gamma
     outs:
       - data/demos/d0
     metrics:
@@ -41,15 +62,32 @@ stages:
     deps:
       - data/demos/d0
       - stages/refine_demos.py
+      - gcpo/__init__.py
+      - gcpo/baselines
+      - gcpo/codedeps.py
       - gcpo/config.py
-      - gcpo/demos
-      - gcpo/rl
       - gcpo/curriculum
-      - gcpo/pipeline.py
+      - gcpo/demos
+      - gcpo/determinism.py
       - gcpo/envs
-    params:
-      - refine_demos
-      - collect_demos
+      - gcpo/figures.py
+      - gcpo/files.py
+      - gcpo/pipeline.py
+      - gcpo/quality.py
+      - gcpo/rl
+      - gcpo/stage_cli.py
+    params:               # not n_workers / chunk_size: speed only
+      - refine_demos.seed
+      - refine_demos.iterations
+      - refine_demos.bc
+      - refine_demos.warmup
+      - refine_demos.ppo
+      - refine_demos.eval_goals
+      - refine_demos.mirror
+      - collect_demos.grid  # the grid its rollouts fly, with the demonstrations' env
+      - collect_demos.goal_space
+      - collect_demos.reward_type
+      - collect_demos.max_episode_steps
       - env
     outs:
       - data/demos/refined
@@ -70,11 +108,22 @@ stages:
       - data/demos/d0
       - data/demos/refined
       - stages/pretrain_bc.py
+      - gcpo/__init__.py
+      - gcpo/baselines
       - gcpo/config.py
-      - gcpo/rl/bc.py
-      - gcpo/rl/evaluation.py
+      - gcpo/curriculum
+      - gcpo/demos/__init__.py
       - gcpo/demos/dataset.py
+      - gcpo/demos/pid.py
+      - gcpo/demos/rollout.py
+      - gcpo/determinism.py
+      - gcpo/envs
+      - gcpo/figures.py
+      - gcpo/files.py
       - gcpo/pipeline.py
+      - gcpo/quality.py
+      - gcpo/rl
+      - gcpo/stage_cli.py
     params:
       - pretrain_bc
       - env
@@ -97,9 +146,21 @@ stages:
     deps:
       - models/bc
       - stages/warmup_value.py
+      - gcpo/__init__.py
+      - gcpo/baselines
       - gcpo/config.py
-      - gcpo/rl
+      - gcpo/curriculum
+      - gcpo/demos/__init__.py
+      - gcpo/demos/dataset.py
+      - gcpo/demos/pid.py
+      - gcpo/demos/rollout.py
+      - gcpo/determinism.py
+      - gcpo/envs
+      - gcpo/files.py
       - gcpo/pipeline.py
+      - gcpo/quality.py
+      - gcpo/rl
+      - gcpo/stage_cli.py
     params:
       - warmup_value
       - env
@@ -127,10 +188,22 @@ stages:
         - models/warmup
         - data/demos/d0
         - stages/train_gcpo.py
+        - gcpo/__init__.py
+        - gcpo/baselines
         - gcpo/config.py
-        - gcpo/rl
         - gcpo/curriculum
+        - gcpo/demos/__init__.py
+        - gcpo/demos/dataset.py
+        - gcpo/demos/pid.py
+        - gcpo/demos/rollout.py
+        - gcpo/determinism.py
+        - gcpo/envs
+        - gcpo/figures.py
+        - gcpo/files.py
         - gcpo/pipeline.py
+        - gcpo/quality.py
+        - gcpo/rl
+        - gcpo/stage_cli.py
       params:
         - train_gcpo.ppo
         - ${item.cur_a}
@@ -162,10 +235,22 @@ stages:
     cmd: python stages/train_gcpo.py --variant gcpo_no_pretrain --params params.yaml --out models/gcpo_no_pretrain --metrics metrics/train_gcpo/gcpo_no_pretrain.json --plots plots/train_gcpo/gcpo_no_pretrain
     deps:
       - stages/train_gcpo.py
+      - gcpo/__init__.py
+      - gcpo/baselines
       - gcpo/config.py
-      - gcpo/rl
       - gcpo/curriculum
+      - gcpo/demos/__init__.py
+      - gcpo/demos/dataset.py
+      - gcpo/demos/pid.py
+      - gcpo/demos/rollout.py
+      - gcpo/determinism.py
+      - gcpo/envs
+      - gcpo/figures.py
+      - gcpo/files.py
       - gcpo/pipeline.py
+      - gcpo/quality.py
+      - gcpo/rl
+      - gcpo/stage_cli.py
     params:
       - train_gcpo
       - env
@@ -187,11 +272,21 @@ stages:
     cmd: python stages/train_sac_her_mega.py --params params.yaml --out models/sac_her_mega --metrics metrics/train_sac_her_mega.json
     deps:
       - stages/train_sac_her_mega.py
-      - gcpo/config.py
-      - gcpo/pipeline.py
+      - gcpo/__init__.py
       - gcpo/baselines
+      - gcpo/config.py
       - gcpo/curriculum
+      - gcpo/demos/__init__.py
+      - gcpo/demos/dataset.py
+      - gcpo/demos/pid.py
+      - gcpo/demos/rollout.py
+      - gcpo/determinism.py
       - gcpo/envs
+      - gcpo/files.py
+      - gcpo/pipeline.py
+      - gcpo/quality.py
+      - gcpo/rl
+      - gcpo/stage_cli.py
     params:
       - train_sac_her_mega
       - env
@@ -214,11 +309,25 @@ stages:
       deps:
         - ${item.models}
         - stages/evaluate.py
+        - gcpo/__init__.py
+        - gcpo/baselines
         - gcpo/config.py
-        - gcpo/rl/evaluation.py
+        - gcpo/curriculum
+        - gcpo/demos/__init__.py
+        - gcpo/demos/dataset.py
+        - gcpo/demos/pid.py
+        - gcpo/demos/rollout.py
+        - gcpo/determinism.py
+        - gcpo/envs
+        - gcpo/figures.py
+        - gcpo/files.py
         - gcpo/pipeline.py
-      params:
-        - evaluate
+        - gcpo/quality.py
+        - gcpo/rl
+        - gcpo/stage_cli.py
+      params:             # not n_envs: speed only, the same results for any value
+        - evaluate.seed
+        - evaluate.n_goals
         - env
         - seeds
       metrics:
@@ -235,15 +344,28 @@ stages:
   report:
     cmd: python stages/report.py --params params.yaml --metrics metrics --plots plots --out reports/results.md
     deps:
-      - stages/report.py
-      - gcpo/config.py
-      - gcpo/report.py
-      - gcpo/pipeline.py
       - metrics/evaluate/bc.json
       - metrics/evaluate/gcpo.json
       - metrics/evaluate/gcpo_no_curriculum.json
       - metrics/evaluate/gcpo_no_pretrain.json
       - metrics/evaluate/sac_her_mega.json
+      - stages/report.py
+      - gcpo/__init__.py
+      - gcpo/baselines
+      - gcpo/config.py
+      - gcpo/curriculum
+      - gcpo/demos/__init__.py
+      - gcpo/demos/dataset.py
+      - gcpo/demos/pid.py
+      - gcpo/demos/rollout.py
+      - gcpo/determinism.py
+      - gcpo/envs
+      - gcpo/files.py
+      - gcpo/pipeline.py
+      - gcpo/quality.py
+      - gcpo/report.py
+      - gcpo/rl
+      - gcpo/stage_cli.py
     params:
       - pretrain_bc.demos
       - env

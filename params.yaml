@@ -9,11 +9,11 @@ env:                      # the task that learning stages train and evaluate on 
   delta: 0.058            # success tolerance on the goal distance
   n_r: 10                 # NMR look-back
   max_episode_steps: 400  # T_max
-  gamma: 0.995
+  gamma: 0.995            # the one discount: failure penalty, PPO, warm-up, refinement, SAC
 
 collect_demos:            # PID demonstrations D^0 on a goal grid (paper appendix A.5)
   seed: 0
-  demonstrator: classic   # classic (the paper's D_E^0 regime: ~45% of hard goals) | energy (~100%)
+  demonstrator: classic   # classic (the paper's D_E^0 regime) | energy (energy management: most hard goals)
   goal_space: hard
   reward_type: NMR
   max_episode_steps: 400  # T_max of the task: demonstrations the learner can match (the reference: 1200)
@@ -22,28 +22,57 @@ collect_demos:            # PID demonstrations D^0 on a goal grid (paper appendi
     mu: [-80, 80, 10]
     chi: [-170, 170, 20]
   mirror: true
-  n_workers: 0            # 0 = every core
-  chunk_size: 128
+  n_workers: 0            # 0 = every core (speed only)
+  chunk_size: 128         # speed only
 
-refine_demos:             # IRPO: D^0 -> D^1 -> ... -> D^K
+refine_demos:             # IRPO: D^0 -> D^1 -> ... -> D^K (each iteration: BC, warm-up, KL-PPO, grid rollout)
   seed: 0
   iterations: 1
-  bc_epochs: 20
-  bc_batch_size: 2048
-  warmup_steps: 60000
-  ppo:
+  bc:                     # BC on D^{k-1}
+    batch_size: 2048
+    epochs: 20
+    lr: 0.001
+    ent_weight: 0.01
+    l2_weight: 0.0
+    val_fraction: 0.1
+    eval_goals: 0
+  warmup:                 # value warm-up, policy frozen
+    max_steps: 60000
+    lr: 0.001
+    patience: 3
+    min_delta: 0.005
+    n_envs: 16              # speed only
+    n_steps: 256
+    batch_size: 1024
+    n_epochs: 5
+    gae_lambda: 0.95
+    max_grad_norm: 0.5
+    log_std: -1.6
+    reward_scale: 0.01
+    use_sde: false
+    sde_sample_freq: -1
+  ppo:                    # KL-PPO, goals uniform on the desired space
     total_steps: 500000
-    n_envs: 16
+    n_envs: 16              # speed only
     n_steps: 256
     batch_size: 1024
     n_epochs: 5
     lr: 0.0003
+    lr_schedule: constant
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    vf_coef: 0.5
+    max_grad_norm: 0.5
     kl_coef: 0.001
     log_std: -1.6
     reward_scale: 0.01
+    use_sde: false
+    sde_sample_freq: -1
+  eval_goals: 32          # online evaluations of the KL-PPO (at its start and its end)
   mirror: true
-  n_workers: 0
-  chunk_size: 128
+  n_workers: 0            # speed only
+  chunk_size: 128         # speed only
 
 pretrain_bc:              # imitation's BC (paper Table 6a)
   demos: 1                # which D^k: 0 = the PID set, 1 = after one IRPO refinement (paper Table 2 rows)
@@ -61,23 +90,26 @@ warmup_value:             # value net on online rollouts, policy frozen (appendi
   lr: 0.001
   patience: 3
   min_delta: 0.005
-  n_envs: 16
+  n_envs: 16              # speed only
   n_steps: 256
   batch_size: 1024
   n_epochs: 5
+  gae_lambda: 0.95
+  max_grad_norm: 0.5
   log_std: -1.6
   reward_scale: 0.01
+  use_sde: false          # the frozen policy's exploration: SB3's diagonal noise (true: gSDE)
+  sde_sample_freq: -1
 
 train_gcpo:               # KL-regularised PPO + online self-curriculum (Algorithm 1)
   ppo:
-    total_steps: 1600000  # ~15 min per variant (2 seeds in parallel, ~1.9k steps/s each)
-    n_envs: 16
+    total_steps: 1600000
+    n_envs: 16              # speed only
     n_steps: 256
     batch_size: 1024
     n_epochs: 5
     lr: 0.0003
     lr_schedule: constant     # constant | linear (lr -> 0 over total_steps)
-    gamma: 0.995
     gae_lambda: 0.95
     clip_range: 0.2
     ent_coef: 0.0
@@ -106,7 +138,6 @@ train_sac_her_mega:       # the off-policy baseline: SAC + HER (Markovian reward
   train_freq: 4
   gradient_steps: 1
   lr: 0.0003
-  gamma: 0.995
   n_sampled_goal: 4
   refit_every: 5000
   n_candidates: 20
@@ -114,4 +145,4 @@ train_sac_her_mega:       # the off-policy baseline: SAC + HER (Markovian reward
 evaluate:
   seed: 12345
   n_goals: 1000
-  n_envs: 16
+  n_envs: 16              # speed only

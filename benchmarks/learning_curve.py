@@ -62,7 +62,7 @@ def train_section(overrides: dict[str, object]):
         for part in parents:
             node = node.setdefault(part, {})
         node[leaf] = value
-    return parse(TrainParams, raw, prefix="train_gcpo")
+    return parse(TrainParams, raw, prefix="train_gcpo", complete=True)
 
 
 def run(

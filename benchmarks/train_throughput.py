@@ -39,7 +39,7 @@ def run_once(kind: str, steps: int, seed: int) -> float:
         venv = make_vec_env(env_kwargs=env.env_kwargs(), n_envs=ppo.n_envs, seed=seed, reward_scale=ppo.reward_scale)
         model = PPO(
             policy="MlpPolicy", env=venv, learning_rate=ppo.lr, n_steps=ppo.n_steps, batch_size=ppo.batch_size,
-            n_epochs=ppo.n_epochs, gamma=ppo.gamma, gae_lambda=ppo.gae_lambda, clip_range=ppo.clip_range,
+            n_epochs=ppo.n_epochs, gamma=env.gamma, gae_lambda=ppo.gae_lambda, clip_range=ppo.clip_range,
             ent_coef=ppo.ent_coef, vf_coef=ppo.vf_coef, max_grad_norm=ppo.max_grad_norm,
             policy_kwargs=make_policy_kwargs(log_std_init=ppo.log_std), use_sde=ppo.use_sde,
             sde_sample_freq=ppo.sde_sample_freq, seed=seed, device="cpu", verbose=0,

@@ -61,7 +61,7 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp)).replace("typing.", "")
 
 
-def _coerce(value: Any, tp: Any, key: str) -> Any:
+def _coerce(value: Any, tp: Any, key: str, complete: bool = False) -> Any:
     """Check ``value`` against the annotation ``tp``; return it (ints accepted for floats)."""
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
@@ -73,7 +73,7 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
             if a is type(None):
                 continue
             try:
-                return _coerce(value, a, key)
+                return _coerce(value, a, key, complete)
             except ParamsError as e:
                 errors.append(str(e))
         raise ParamsError(f"{key} = {value!r} has the wrong type; allowed: {' or '.join(_type_name(a) for a in args)}")
@@ -94,7 +94,7 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             raise ParamsError(f"{key} = {value!r} has the wrong type; allowed: a mapping of {_type_name(tp)} keys")
-        return parse(tp, value, prefix=key)
+        return parse(tp, value, prefix=key, complete=complete)
     if tp is Any:
         return value
     if tp is bool:
@@ -138,8 +138,12 @@ def _check_range(value: Any, meta: Mapping[str, Any], key: str) -> None:
             raise ParamsError(f"{key} = {value!r} is out of range; allowed: {_allowed(meta)}")
 
 
-def parse(cls: type[T], data: Mapping[str, Any] | None, *, prefix: str = "") -> T:
-    """Build the dataclass ``cls`` from ``data``, validating every key (recursively)."""
+def parse(cls: type[T], data: Mapping[str, Any] | None, *, prefix: str = "", complete: bool = False) -> T:
+    """Build the dataclass ``cls`` from ``data``, validating every key (recursively).
+
+    ``complete``: every key must be given (how a params file is read: no effective value may
+    come from a default the file does not show); otherwise missing keys take the field defaults
+    (for library use and partial overrides)."""
     data = {} if data is None else data
     if not isinstance(data, Mapping):
         raise ParamsError(f"{prefix or cls.__name__} must be a mapping, got {data!r}")
@@ -153,10 +157,10 @@ def parse(cls: type[T], data: Mapping[str, Any] | None, *, prefix: str = "") -> 
     for name, f in fields.items():
         key = f"{prefix}.{name}" if prefix else name
         if name not in data:
-            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            if complete or (f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING):
                 raise ParamsError(f"{key} is missing; it is required ({f.metadata.get('help', '')})")
             continue
-        value = _coerce(data[name], hints[name], key)
+        value = _coerce(data[name], hints[name], key, complete)
         _check_range(value, f.metadata, key)
         kwargs[name] = value
     obj = cls(**kwargs)
@@ -175,24 +179,77 @@ def to_dict(obj: Any) -> Any:
     return obj
 
 
-def read_params(path: str | Path = "params.yaml") -> dict[str, Any]:
-    """The whole params file as a mapping."""
+class ParamsFile(dict):
+    """The sections of a params file, with the file's path (for messages)."""
+
+    path: str = "params.yaml"
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """YAML's safe loader, refusing a key given twice in one mapping (YAML would keep the last)."""
+
+
+def _construct_unique_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    loader.flatten_mapping(node)
+    out: dict = {}
+    for key_node, value_node in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in out:
+            mark = key_node.start_mark
+            raise ParamsError(f"{mark.name}: key {key!r} is given twice (line {mark.line + 1}); allowed: each key once")
+        out[key] = loader.construct_object(value_node, deep=deep)
+    return out
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_unique_mapping)
+
+
+def read_params(path: str | Path = "params.yaml") -> ParamsFile:
+    """The whole params file as a mapping of sections; any problem reading it is one
+    :class:`ParamsError` line naming the file (missing, a directory, not text, not YAML, a key
+    given twice, not a mapping, an unknown section)."""
     p = Path(path)
     if not p.exists():
         raise ParamsError(f"params file {str(p)!r} does not exist")
-    with open(p) as fh:
-        data = yaml.safe_load(fh) or {}
+    if not p.is_file():
+        raise ParamsError(f"params file {str(p)!r} is not a file")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ParamsError(f"params file {str(p)!r} cannot be read as UTF-8 text ({type(e).__name__})") from None
+    try:
+        loader = _UniqueKeyLoader(text)
+        loader.name = str(p)
+        try:
+            data = loader.get_single_data()
+        finally:
+            loader.dispose()
+    except ParamsError:
+        raise
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(e, "problem", None) or type(e).__name__
+        raise ParamsError(f"params file {str(p)!r} is not valid YAML{where}: {problem}") from None
+    if data is None:
+        data = {}
     if not isinstance(data, dict):
-        raise ParamsError(f"{p} must hold a mapping of sections, got {type(data).__name__}")
-    return data
+        raise ParamsError(f"params file {str(p)!r} must hold a mapping of sections, got {type(data).__name__}")
+    unknown = sorted(str(k) for k in data if k not in SECTION_NAMES)
+    if unknown:
+        raise ParamsError(f"{unknown[0]} in {p} is not a known section; allowed: {', '.join(SECTION_NAMES)}")
+    out = ParamsFile(data)
+    out.path = str(p)
+    return out
 
 
 def load_section(cls: type[T], name: str, path: str | Path = "params.yaml", params: Mapping[str, Any] | None = None) -> T:
-    """Parse and validate one section of the params file."""
+    """Parse and validate one section of the params file: every key must be given."""
     data = read_params(path) if params is None else params
+    where = getattr(data, "path", str(path))
     if name not in data:
-        raise ParamsError(f"{name} is missing from {path}; it is a required section")
-    return parse(cls, data[name], prefix=name)
+        raise ParamsError(f"{name} is missing from {where}; it is a required section")
+    return parse(cls, data[name], prefix=name, complete=True)
 
 
 # ============================================================================ the sections
@@ -200,6 +257,29 @@ GOAL_SPACE_NAMES = ("easy", "medium", "hard")
 SAMPLER_NAMES = ("mega", "rig", "discern", "none", "expert")
 DEMONSTRATOR_NAMES = ("classic", "energy")
 LR_SCHEDULES = ("constant", "linear")
+MAX_EPISODE_STEPS = 100_000
+"""the largest episode cap accepted (the reference's demonstrations use 1200)"""
+SECTION_NAMES = (
+    "seeds", "env", "collect_demos", "refine_demos", "pretrain_bc", "warmup_value", "train_gcpo",
+    "train_sac_her_mega", "evaluate",
+)
+"""the top-level keys of a params file; each is required"""
+
+
+def _check_rollout(prefix: str, n_envs: int, n_steps: int, batch_size: int) -> None:
+    """An SB3 on-policy rollout of ``n_envs * n_steps`` transitions cut into minibatches of
+    ``batch_size``: SB3 needs at least 2 transitions and (advantages are normalised per
+    minibatch) minibatches of at least 2."""
+    size = n_envs * n_steps
+    if size < 2:
+        raise ParamsError(
+            f"{prefix}.n_envs * {prefix}.n_steps = {n_envs} * {n_steps} = {size}; allowed: >= 2 transitions per rollout"
+        )
+    if not 2 <= batch_size <= size:
+        raise ParamsError(
+            f"{prefix}.batch_size = {batch_size} does not fit a rollout of n_envs * n_steps = {size}; "
+            f"allowed: 2 <= batch_size <= {size}"
+        )
 
 
 @dataclass(frozen=True)
@@ -210,10 +290,22 @@ class EnvParams:
     reward_type: str = spec("NMR", "Markovian (MR, eq. 4) or non-Markovian (NMR, eq. 5) reward", choices=("MR", "NMR"))
     delta: float = spec(0.058, "success tolerance on the goal distance", gt=0.0)
     n_r: int = spec(10, "steps the NMR looks back on", ge=1)
-    max_episode_steps: int = spec(400, "episode cap T_max", ge=1)
-    gamma: float = spec(0.995, "discount of the failure penalty (and of PPO)", gt=0.0, lt=1.0)
+    max_episode_steps: int = spec(400, "episode cap T_max", ge=1, le=MAX_EPISODE_STEPS)
+    gamma: float = spec(
+        0.995, "the task's one discount: the failure penalty's remaining-horizon sum and every learner's "
+        "(PPO, the value warm-up, refinement, SAC)", gt=0.0, lt=1.0,
+    )
+
+    def validate(self, prefix: str) -> None:
+        if self.n_r > self.max_episode_steps:
+            raise ParamsError(
+                f"{prefix}.n_r = {self.n_r} exceeds {prefix}.max_episode_steps = {self.max_episode_steps}: "
+                f"NMR success would be impossible; allowed: n_r <= max_episode_steps"
+            )
 
     def env_kwargs(self, **override: Any) -> dict[str, Any]:
+        """The keyword arguments of :class:`gcpo.envs.VelocityVectorControlEnv` for this task;
+        ``override`` replaces some (the demonstrations' own goal space, reward and T_max)."""
         kw = {
             "goal_space": self.goal_space,
             "reward_type": self.reward_type,
@@ -222,13 +314,17 @@ class EnvParams:
             "max_episode_steps": self.max_episode_steps,
             "gamma": self.gamma,
         }
+        unknown = set(override) - set(kw)
+        if unknown:
+            raise TypeError(f"unknown env keyword(s) {sorted(unknown)}")
         kw.update(override)
         return kw
 
 
 @dataclass(frozen=True)
 class GridParams:
-    """A regular goal grid: ``[min, max, step]`` per axis (both ends included)."""
+    """A regular goal grid: ``[min, max, step]`` per axis, both ends included ((max - min) must be
+    a whole number of steps)."""
 
     v: tuple[float, float, float] = spec((100.0, 300.0, 20.0), "airspeed [m/s]: min, max, step")
     mu: tuple[float, float, float] = spec((-80.0, 80.0, 10.0), "flight-path elevation [deg]: min, max, step")
@@ -242,21 +338,32 @@ class GridParams:
                 raise ParamsError(f"{key} = {[lo, hi, step]} has step {step}; allowed: step > 0")
             if lo > hi:
                 raise ParamsError(f"{key} = {[lo, hi, step]} has min {lo} > max {hi}; allowed: min <= max")
+            n = (hi - lo) / step
+            if abs(n - round(n)) > 1e-6:
+                raise ParamsError(
+                    f"{key} = {[lo, hi, step]}: max - min = {hi - lo:g} is not a whole number of steps {step:g}, "
+                    f"so the max would be left out; allowed: (max - min) a multiple of step"
+                )
+            if round(n) + 1 > 100_000:
+                raise ParamsError(f"{key} = {[lo, hi, step]} has {round(n) + 1} points; allowed: at most 100000 per axis")
 
 
 @dataclass(frozen=True)
 class CollectParams:
-    """``collect_demos``: PID demonstrations on a goal grid (paper appendix A.5)."""
+    """``collect_demos``: PID demonstrations on a goal grid (paper appendix A.5). The success
+    tolerance, NMR look-back and discount are the task's (``env``)."""
 
     seed: int = spec(0, "seed of the stage", ge=0)
     demonstrator: str = spec("energy", "which PID demonstrator flies the grid", choices=DEMONSTRATOR_NAMES)
     goal_space: str = spec("hard", "goal space the grid must lie in", choices=GOAL_SPACE_NAMES)
     reward_type: str = spec("NMR", "success criterion of a demonstration", choices=("MR", "NMR"))
-    max_episode_steps: int = spec(1200, "episode cap for demonstrations (the reference used 1200)", ge=1)
+    max_episode_steps: int = spec(
+        1200, "episode cap for demonstrations (the reference used 1200)", ge=1, le=MAX_EPISODE_STEPS
+    )
     grid: GridParams = spec(default_factory=GridParams, help="the goal grid")
     mirror: bool = spec(True, "add chi-mirrored trajectories where they succeed and are shorter")
-    n_workers: int = spec(0, "worker processes (0 = every core)", ge=0)
-    chunk_size: int = spec(128, "goals per resumable chunk", ge=1)
+    n_workers: int = spec(0, "worker processes (0 = every core); speed only: the same bytes for any value", ge=0)
+    chunk_size: int = spec(128, "goals per resumable chunk; speed only: the same bytes for any value", ge=1)
 
     def validate(self, prefix: str) -> None:
         from gcpo.envs.goals import GOAL_SPACES
@@ -269,6 +376,34 @@ class CollectParams:
                     f"{prefix}.grid.{axis} = {list(getattr(self.grid, axis))} leaves the {self.goal_space} goal space; "
                     f"allowed: within [{space.low[i]}, {space.high[i]}]"
                 )
+
+    def env_kwargs(self, env: EnvParams) -> dict[str, Any]:
+        """The demonstrations' env: the task's ``env`` with this section's goal space, reward and T_max."""
+        if env.n_r > self.max_episode_steps:
+            raise ParamsError(
+                f"env.n_r = {env.n_r} exceeds collect_demos.max_episode_steps = {self.max_episode_steps}: "
+                f"NMR success would be impossible; allowed: n_r <= max_episode_steps"
+            )
+        return env.env_kwargs(
+            goal_space=self.goal_space, reward_type=self.reward_type, max_episode_steps=self.max_episode_steps
+        )
+
+
+SPEED_KNOBS: dict[str, tuple[str, ...]] = {
+    "collect_demos": ("n_workers", "chunk_size"),
+    "refine_demos": ("n_workers", "chunk_size"),
+    "evaluate": ("n_envs",),
+}
+"""keys that change how fast a stage runs, never what it writes: no stage declares them as a
+DVC param, and no output records them (tests/test_speed_knobs.py)"""
+
+
+def outcome_dict(obj: Any, section: str) -> dict[str, Any]:
+    """:func:`to_dict` of a section without its :data:`SPEED_KNOBS` (what outputs may record)."""
+    d = to_dict(obj)
+    for k in SPEED_KNOBS.get(section, ()):
+        d.pop(k, None)
+    return d
 
 
 def grid_axis(lo: float, hi: float, step: float) -> "list[float]":
@@ -288,25 +423,31 @@ def make_grid(grid: GridParams) -> "Any":
 
 
 @dataclass(frozen=True)
-class BCParams:
-    """``pretrain_bc``: behavioural cloning with imitation's BC (paper Table 6a)."""
+class BCFitParams:
+    """How imitation's BC fits a policy (paper Table 6a); ``refine_demos.bc``."""
 
-    demos: int = spec(0, "which demonstration set D^k to train on (0 = the PID's)", ge=0)
-    fraction: float = spec(1.0, "fraction of the demonstrations used (10/50/100 % ablation)", gt=0.0, le=1.0)
     batch_size: int = spec(2048, "minibatch size", ge=1)
     epochs: int = spec(40, "training epochs", ge=1)
     lr: float = spec(1e-3, "Adam learning rate", gt=0.0)
     ent_weight: float = spec(1e-2, "entropy bonus weight", ge=0.0)
     l2_weight: float = spec(0.0, "L2 weight-decay weight", ge=0.0)
     val_fraction: float = spec(0.1, "fraction of trajectories held out for validation", ge=0.0, lt=1.0)
-    eval_goals: int = spec(200, "goals of the quick success evaluation of the BC policy", ge=0)
+    eval_goals: int = spec(200, "goals of the quick success evaluation of the BC policy (0 = none)", ge=0)
+
+
+@dataclass(frozen=True)
+class BCParams(BCFitParams):
+    """``pretrain_bc``: behavioural cloning with imitation's BC on one demonstration set."""
+
+    demos: int = spec(0, "which demonstration set D^k to train on (0 = the PID's)", ge=0)
+    fraction: float = spec(1.0, "fraction of the demonstrations used (10/50/100 % ablation)", gt=0.0, le=1.0)
 
 
 @dataclass(frozen=True)
 class WarmupParams:
     """``warmup_value``: train the value net with the policy frozen (paper appendix C)."""
 
-    max_steps: int = spec(200_000, "step budget [env steps]", ge=0)
+    max_steps: int = spec(200_000, "step budget [env steps]; at least two rounds (one measured, one trained)", ge=1)
     lr: float = spec(1e-3, "value learning rate", gt=0.0)
     patience: int = spec(3, "rounds without explained-variance gain before stopping", ge=1)
     min_delta: float = spec(0.005, "explained-variance gain that counts as progress", ge=0.0)
@@ -314,13 +455,27 @@ class WarmupParams:
     n_steps: int = spec(256, "rollout steps per env and round", ge=1)
     batch_size: int = spec(1024, "minibatch size", ge=1)
     n_epochs: int = spec(5, "epochs per round", ge=1)
+    gae_lambda: float = spec(0.95, "GAE lambda of the value targets", ge=0.0, le=1.0)
+    max_grad_norm: float = spec(0.5, "gradient clipping norm of the value updates", gt=0.0)
     log_std: float = spec(-1.6, "policy log-std for online learning (BC leaves a tiny one)", ge=-5.0, le=1.0)
     reward_scale: float = spec(0.01, "reward multiplier seen by the learner", gt=0.0)
+    use_sde: bool = spec(False, "gSDE exploration of the frozen policy's rollouts; false: SB3's diagonal noise")
+    sde_sample_freq: int = spec(-1, "gSDE: env steps between noise redraws (-1: once per rollout)", ge=-1)
+
+    def validate(self, prefix: str) -> None:
+        _check_rollout(prefix, self.n_envs, self.n_steps, self.batch_size)
+        need = 2 * self.n_envs * self.n_steps
+        if self.max_steps < need:
+            raise ParamsError(
+                f"{prefix}.max_steps = {self.max_steps} leaves no round to train the value net; "
+                f"allowed: >= 2 * n_envs * n_steps = {need}"
+            )
 
 
 @dataclass(frozen=True)
 class PPOParams:
-    """KL-regularised PPO (paper eq. 3, Table 6b; budgets sized for 2 CPU cores)."""
+    """KL-regularised PPO (paper eq. 3, Table 6b; budgets sized for 2 CPU cores). Its discount is
+    the task's (``env.gamma``)."""
 
     total_steps: int = spec(2_000_000, "training budget [env steps]", ge=1)
     n_envs: int = spec(16, "parallel envs in one DummyVecEnv", ge=1)
@@ -330,7 +485,6 @@ class PPOParams:
     lr: float = spec(3e-4, "Adam learning rate (the initial one under a linear schedule)", gt=0.0)
     lr_schedule: str = spec("constant", "learning-rate schedule: constant, or linear from lr to 0 over total_steps",
                             choices=LR_SCHEDULES)
-    gamma: float = spec(0.995, "discount", gt=0.0, lt=1.0)
     gae_lambda: float = spec(0.95, "GAE lambda", ge=0.0, le=1.0)
     clip_range: float = spec(0.2, "PPO clip range", gt=0.0)
     ent_coef: float = spec(0.0, "entropy coefficient", ge=0.0)
@@ -341,6 +495,9 @@ class PPOParams:
     reward_scale: float = spec(0.01, "reward multiplier seen by the learner", gt=0.0)
     use_sde: bool = spec(False, "gSDE: exploration noise as a function of the state, redrawn per rollout (paper: True)")
     sde_sample_freq: int = spec(-1, "gSDE: env steps between noise redraws (-1: once per rollout)", ge=-1)
+
+    def validate(self, prefix: str) -> None:
+        _check_rollout(prefix, self.n_envs, self.n_steps, self.batch_size)
 
 
 @dataclass(frozen=True)
@@ -356,6 +513,13 @@ class CurriculumParams:
     n_candidates: int = spec(20, "M: MEGA's generate-and-test candidates", ge=1)
     reg_covar: float = spec(1e-3, "covariance regularisation (normalised goal space)", gt=0.0)
 
+    def validate(self, prefix: str) -> None:
+        if self.min_goals < self.n_components:
+            raise ParamsError(
+                f"{prefix}.min_goals = {self.min_goals} is below {prefix}.n_components = {self.n_components}: "
+                f"a mixture needs at least one goal per component; allowed: min_goals >= n_components"
+            )
+
 
 @dataclass(frozen=True)
 class TrainParams:
@@ -367,22 +531,26 @@ class TrainParams:
 
 @dataclass(frozen=True)
 class RefineParams:
-    """``refine_demos``: IRPO-style refinement D^0 -> D^1 -> ... -> D^K (BC, warm-up, KL-PPO, grid rollout)."""
+    """``refine_demos``: IRPO-style refinement D^0 -> D^1 -> ... -> D^K. Each iteration runs BC
+    (``bc``), the value warm-up (``warmup``) and KL-PPO (``ppo``) with goals uniform on the
+    desired space, evaluated online on ``eval_goals`` goals at its start and end, then rolls the
+    policy out on every grid goal of ``collect_demos``."""
 
     seed: int = spec(0, "seed of the stage", ge=0)
     iterations: int = spec(1, "number of refinement iterations K (0 = none)", ge=0)
-    bc_epochs: int = spec(30, "BC epochs per iteration", ge=1)
-    bc_batch_size: int = spec(2048, "BC minibatch size", ge=1)
-    warmup_steps: int = spec(100_000, "value warm-up budget per iteration [env steps]", ge=0)
+    bc: BCFitParams = spec(default_factory=lambda: BCFitParams(epochs=30, eval_goals=0), help="BC of each iteration")
+    warmup: WarmupParams = spec(default_factory=WarmupParams, help="value warm-up of each iteration")
     ppo: PPOParams = spec(default_factory=lambda: PPOParams(total_steps=1_000_000), help="KL-PPO of each iteration")
+    eval_goals: int = spec(32, "goals of the KL-PPO's online evaluations (at its start and its end)", ge=1)
     mirror: bool = spec(True, "mirror-augment each D^k")
-    n_workers: int = spec(0, "rollout worker processes (0 = every core)", ge=0)
-    chunk_size: int = spec(128, "goals per resumable rollout chunk", ge=1)
+    n_workers: int = spec(0, "rollout worker processes (0 = every core); speed only", ge=0)
+    chunk_size: int = spec(128, "goals per resumable rollout chunk; speed only", ge=1)
 
 
 @dataclass(frozen=True)
 class SACParams:
-    """``train_sac_her_mega``: the SAC + HER + MEGA baseline (trained on the Markovian reward)."""
+    """``train_sac_her_mega``: the SAC + HER + MEGA baseline (trained on the Markovian reward;
+    its discount is the task's, ``env.gamma``)."""
 
     total_steps: int = spec(150_000, "training budget [env steps]", ge=1)
     n_envs: int = spec(4, "parallel envs", ge=1)
@@ -391,7 +559,6 @@ class SACParams:
     train_freq: int = spec(4, "env steps (per env) between updates", ge=1)
     gradient_steps: int = spec(1, "gradient steps per update", ge=1)
     lr: float = spec(3e-4, "learning rate", gt=0.0)
-    gamma: float = spec(0.995, "discount", gt=0.0, lt=1.0)
     n_sampled_goal: int = spec(4, "HER relabelled goals per transition", ge=0)
     refit_every: int = spec(5_000, "steps between MEGA refits on the replay buffer", ge=1)
     n_candidates: int = spec(20, "MEGA candidates M", ge=1)
@@ -403,13 +570,16 @@ class EvaluateParams:
 
     seed: int = spec(12345, "seed of the evaluation goals", ge=0)
     n_goals: int = spec(1000, "goals drawn uniformly from the desired space", ge=1)
-    n_envs: int = spec(16, "envs stepped in one batch", ge=1)
+    n_envs: int = spec(16, "envs stepped in one batch; speed only: the same results for any value", ge=1)
 
 
 def load_seeds(path: str | Path = "params.yaml", params: Mapping[str, Any] | None = None) -> list[int]:
-    """The top-level ``seeds`` list: every learning stage runs once per seed."""
+    """The top-level ``seeds`` list (required): every learning stage runs once per seed."""
     data = read_params(path) if params is None else params
-    seeds = data.get("seeds", [0])
+    if "seeds" not in data:
+        where = getattr(data, "path", str(path))
+        raise ParamsError(f"seeds is missing from {where}; it is required (a non-empty list of distinct integers >= 0)")
+    seeds = data["seeds"]
     if not isinstance(seeds, list) or not seeds:
         raise ParamsError(f"seeds = {seeds!r} has the wrong type; allowed: a non-empty list of integers >= 0")
     for s in seeds:

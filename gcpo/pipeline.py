@@ -12,7 +12,6 @@ import io
 import json
 import multiprocessing as mp
 import os
-import shutil
 import sys
 import time
 from dataclasses import replace
@@ -22,7 +21,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from gcpo.config import BCParams, CurriculumParams, EnvParams, EvaluateParams, PPOParams, SACParams, TrainParams, WarmupParams
-from gcpo.files import atomic_write, zip_entry
+from gcpo.files import atomic_write, write_json, zip_entry  # noqa: F401 (write_json: for the stages)
 
 STAGE_OFFSETS: dict[str, int] = {
     "pretrain_bc": 11,
@@ -49,30 +48,6 @@ def log(msg: str) -> None:
 
 
 # ------------------------------------------------------------------ files
-def atomic_dir(final: Path) -> Path:
-    """A fresh temporary sibling of ``final``; :func:`commit_dir` renames it into place."""
-    final = Path(final)
-    tmp = final.with_name(f".{final.name}.tmp-{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    return tmp
-
-
-def commit_dir(tmp: Path, final: Path) -> None:
-    final = Path(final)
-    if final.exists():
-        shutil.rmtree(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    os.replace(tmp, final)
-
-
-def write_json(path: str | Path, obj: Any) -> None:
-    """Write JSON atomically."""
-    text = json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n"
-    atomic_write(path, lambda tmp: tmp.write_text(text))
-
-
 WALL_CLOCK_KEYS: frozenset[str] = frozenset({"time_s", "train_time_s", "steps_per_s", "wall_s"})
 """timings: they go to the stages' metrics files, never into an output a later stage depends on"""
 
@@ -100,16 +75,6 @@ def _csv_cell(v: Any) -> str:
     if isinstance(v, float):
         return f"{v:.6g}"
     return str(v)
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON-able: {type(o).__name__}")
 
 
 def run_replicates(fn: Callable[..., Any], jobs: Sequence[dict[str, Any]], n_workers: int | None = None) -> list[Any]:
@@ -216,7 +181,7 @@ def build_kl_ppo(
         n_steps=n_steps or ppo.n_steps,
         batch_size=batch_size or ppo.batch_size,
         n_epochs=n_epochs or ppo.n_epochs,
-        gamma=ppo.gamma,
+        gamma=env.gamma,
         gae_lambda=ppo.gae_lambda,
         clip_range=ppo.clip_range,
         ent_coef=ppo.ent_coef,
@@ -301,9 +266,12 @@ def warmup_value(*, bc_dir: str, p: WarmupParams, env: EnvParams, replicate: int
 
     torch.set_num_threads(1)
     seed = stage_seed("warmup_value", replicate)
+    # the warm-up trains the value path only (its own Adam at ``p.lr``): PPO's clip range, entropy,
+    # value and KL coefficients and its learning-rate schedule play no part in it
     ppo = PPOParams(
-        n_envs=p.n_envs, n_steps=p.n_steps, batch_size=p.batch_size, n_epochs=p.n_epochs, gamma=env.gamma,
-        log_std=p.log_std, reward_scale=p.reward_scale, lr=p.lr,
+        n_envs=p.n_envs, n_steps=p.n_steps, batch_size=p.batch_size, n_epochs=p.n_epochs, gae_lambda=p.gae_lambda,
+        max_grad_norm=p.max_grad_norm, log_std=p.log_std, reward_scale=p.reward_scale, lr=p.lr, use_sde=p.use_sde,
+        sde_sample_freq=p.sde_sample_freq,
     )
     model = build_kl_ppo(env=env, ppo=ppo, seed=seed)
     model.load_pretrained(load_policy(Path(bc_dir) / "policy.pt"), log_std=p.log_std)
@@ -362,7 +330,9 @@ def gcpo_model(
     seed = stage_seed(stage, replicate)
     model = build_kl_ppo(env=env, ppo=p.ppo, seed=seed)
     if init_dir is not None:
-        warm = KLRegularizedPPO.load(str(Path(init_dir) / "model.zip"), device="cpu")
+        from gcpo.rl.policies import load_sb3_model
+
+        warm = load_sb3_model(KLRegularizedPPO, Path(init_dir) / "model.zip", device="cpu")
         model.load_pretrained(warm.policy.state_dict(), log_std=p.ppo.log_std)
         del warm
     elif p.ppo.use_sde:  # from scratch: the same initial action std as with pre-training
@@ -459,7 +429,7 @@ def train_sac_her_mega(*, p: SACParams, env: EnvParams, replicate: int, out_dir:
     model = _train(
         env_kwargs=env.env_kwargs(), total_steps=p.total_steps, seed=seed, n_envs=p.n_envs,
         learning_starts=p.learning_starts, batch_size=p.batch_size, train_freq=p.train_freq,
-        gradient_steps=p.gradient_steps, lr=p.lr, gamma=p.gamma, n_sampled_goal=p.n_sampled_goal,
+        gradient_steps=p.gradient_steps, lr=p.lr, gamma=env.gamma, n_sampled_goal=p.n_sampled_goal,
         mega={"refit_every": p.refit_every, "n_candidates": p.n_candidates}, callback=Progress(),
     )
     out = Path(out_dir)
@@ -471,22 +441,32 @@ def train_sac_her_mega(*, p: SACParams, env: EnvParams, replicate: int, out_dir:
 
 
 # ------------------------------------------------------------------ evaluation
+ACTOR_FILES: dict[str, str] = {
+    "bc": "policy.pt",
+    "gcpo": "final_policy.pt",
+    "gcpo_no_curriculum": "final_policy.pt",
+    "gcpo_no_pretrain": "final_policy.pt",
+    "sac_her_mega": "model.zip",
+}
+"""the file in each seed's model folder that :func:`load_actor` evaluates"""
+
+
 def load_actor(method: str, model_dir: str | Path):
-    """The evaluated actor of a method: an SB3 policy, or a callable on raw observations."""
-    model_dir = Path(model_dir)
-    if method == "bc":
-        return load_policy(model_dir / "policy.pt")
+    """The evaluated actor of a method: an SB3 policy, or a callable on raw observations; a
+    missing or corrupt file is an :class:`gcpo.files.InputError` naming it."""
+    from gcpo.rl.policies import load_sb3_model
+
+    path = Path(model_dir) / ACTOR_FILES[method]
     if method == "sac_her_mega":
         from stable_baselines3 import SAC
+        from stable_baselines3.common.buffers import DictReplayBuffer
 
         from gcpo.baselines import SACHERPolicy
 
-        from stable_baselines3.common.buffers import DictReplayBuffer
-
         # the replay buffer is not saved; load the actor without rebuilding HER's buffer
         custom = {"replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1}
-        return SACHERPolicy(SAC.load(str(model_dir / "model.zip"), device="cpu", custom_objects=custom))
-    return load_policy(model_dir / "final_policy.pt")
+        return SACHERPolicy(load_sb3_model(SAC, path, device="cpu", custom_objects=custom))
+    return load_policy(path)
 
 
 def evaluation_goals(p: EvaluateParams, env: EnvParams) -> np.ndarray:

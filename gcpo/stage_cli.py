@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any, Callable
+from pathlib import Path
+from typing import Any, Callable, Sequence
 
 from gcpo.config import ParamsError
+from gcpo.files import InputError
 
 
 def parser(doc: str | None) -> argparse.ArgumentParser:
@@ -18,10 +20,49 @@ def parser(doc: str | None) -> argparse.ArgumentParser:
     return p
 
 
-def run_stage(main: Callable[[], Any]) -> None:
-    """Run a stage's ``main``; parameter errors end it with one line and exit status 2."""
+def exit_status(main: Callable[..., Any], *args: Any) -> int:
+    """``main(*args)``'s exit status: 0, or 2 after one line ``error: ...`` on stderr for a bad
+    parameter or a bad input."""
     try:
-        main()
-    except ParamsError as e:
+        main(*args)
+    except (ParamsError, InputError) as e:
         print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
+        return 2
+    return 0
+
+
+def run_stage(main: Callable[[], Any]) -> None:
+    """Run a stage's ``main``; a bad parameter or a bad input ends it with one line and exit status 2."""
+    status = exit_status(main)
+    if status:
+        sys.exit(status)
+
+
+def require_dir(path: str | Path, flag: str) -> Path:
+    """``path`` (given as ``flag``) must be an existing folder."""
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{flag} {p}: does not exist")
+    if not p.is_dir():
+        raise InputError(f"{flag} {p}: is not a folder")
+    return p
+
+
+def require_seed_dirs(root: str | Path, seeds: Sequence[int], flag: str, needs: Sequence[str]) -> list[Path]:
+    """The per-seed folders ``root/seed_<s>`` of every seed in ``seeds``, each holding ``needs``;
+    a seed the models lack, or a missing file, is one :class:`InputError` line."""
+    root = require_dir(root, flag)
+    have = sorted(int(p.name[5:]) for p in root.glob("seed_*") if p.is_dir() and p.name[5:].isdigit())
+    out = []
+    for s in seeds:
+        d = root / f"seed_{s}"
+        if s not in have:
+            raise InputError(
+                f"seeds = {list(seeds)} names seed {s}, but {flag} {root} has no seed_{s} (it holds seeds {have}); "
+                f"re-run the stage that makes {root}"
+            )
+        for name in needs:
+            if not (d / name).is_file():
+                raise InputError(f"{flag} {root}: {d / name} does not exist")
+        out.append(d)
+    return out

@@ -40,9 +40,29 @@ collect_demos:
 refine_demos:
   seed: 0
   iterations: 3
-  bc_epochs: 300
-  bc_batch_size: 4096
-  warmup_steps: 1000000
+  bc:
+    batch_size: 4096
+    epochs: 300
+    lr: 0.001
+    ent_weight: 0.01
+    l2_weight: 0.0
+    val_fraction: 0.1
+    eval_goals: 0
+  warmup:
+    max_steps: 1000000
+    lr: 0.001
+    patience: 3
+    min_delta: 0.005
+    n_envs: 64
+    n_steps: 2048
+    batch_size: 4096
+    n_epochs: 5
+    gae_lambda: 0.95
+    max_grad_norm: 0.5
+    log_std: -1.6
+    reward_scale: 0.01
+    use_sde: true
+    sde_sample_freq: -1
   ppo:
     total_steps: 50000000
     n_envs: 64
@@ -50,9 +70,18 @@ refine_demos:
     batch_size: 4096
     n_epochs: 5
     lr: 0.0001
+    lr_schedule: constant
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    vf_coef: 0.5
+    max_grad_norm: 0.5
     kl_coef: 0.001
     log_std: -1.6
     reward_scale: 0.01
+    use_sde: true
+    sde_sample_freq: -1
+  eval_goals: 32
   mirror: true
   n_workers: 0
   chunk_size: 128
@@ -75,8 +104,12 @@ warmup_value:
   n_steps: 2048
   batch_size: 4096
   n_epochs: 5
+  gae_lambda: 0.95
+  max_grad_norm: 0.5
   log_std: -1.6
   reward_scale: 0.01
+  use_sde: true
+  sde_sample_freq: -1
 train_gcpo:
   ppo:
     total_steps: 200000000
@@ -86,7 +119,6 @@ train_gcpo:
     n_epochs: 5
     lr: 0.0001
     lr_schedule: constant
-    gamma: 0.995
     gae_lambda: 0.95
     clip_range: 0.2
     ent_coef: 0.0
@@ -114,7 +146,6 @@ train_sac_her_mega:
   train_freq: 4
   gradient_steps: 1
   lr: 0.0003
-  gamma: 0.995
   n_sampled_goal: 4
   refit_every: 5000
   n_candidates: 20

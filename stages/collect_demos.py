@@ -16,24 +16,31 @@ Writes the demonstration set (:mod:`gcpo.demos.dataset`) to ``--out``, flat metr
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from gcpo.config import CollectParams, ParamsError, grid_axis, load_section, make_grid, to_dict  # noqa: E402
-from gcpo.files import atomic_write  # noqa: E402
+from gcpo.config import (  # noqa: E402
+    CollectParams,
+    EnvParams,
+    ParamsError,
+    grid_axis,
+    load_section,
+    make_grid,
+    outcome_dict,
+    read_params,
+    to_dict,
+)
+from gcpo.files import InputError, write_json  # noqa: E402
+from gcpo.stage_cli import exit_status, parser  # noqa: E402
 
 SECTION = "collect_demos"
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--params", default="params.yaml", help="the params file (section collect_demos)")
+    p = parser(__doc__)
     p.add_argument("--out", required=True, help="output directory of the demonstration set")
     p.add_argument("--metrics", required=True, help="metrics JSON file")
     p.add_argument("--plots", required=True, help="directory for lengths.csv, lengths.png, coverage.png")
@@ -43,13 +50,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def validate(params_path: str):
-    """The parsed section and its grid; raises :class:`ParamsError` naming the bad key."""
-    try:
-        params = load_section(CollectParams, SECTION, params_path)
-    except ParamsError:
-        raise
-    except Exception as e:  # unreadable YAML and the like
-        raise ParamsError(f"{params_path}: cannot be read ({type(e).__name__}: {e})") from None
+    """The parsed section, the task's env section and the grid; raises :class:`ParamsError`
+    naming the bad key."""
+    raw = read_params(params_path)
+    params = load_section(CollectParams, SECTION, params=raw)
+    env = load_section(EnvParams, "env", params=raw)
+    params.env_kwargs(env)  # cross-section checks
     for axis in ("v", "mu", "chi"):
         lo, hi, step = getattr(params.grid, axis)
         if not grid_axis(lo, hi, step):
@@ -57,32 +63,30 @@ def validate(params_path: str):
     goals = make_grid(params.grid)
     if len(goals) == 0:
         raise ParamsError(f"{SECTION}.grid = {to_dict(params.grid)} holds no goals; the grid is empty")
-    from gcpo.demos.pid import DEMONSTRATORS
+    return params, env, goals
 
-    if params.demonstrator not in DEMONSTRATORS:
-        raise ParamsError(
-            f"{SECTION}.demonstrator = {params.demonstrator!r} is not allowed; allowed: one of {list(DEMONSTRATORS)}"
+
+def check_out(out: Path) -> None:
+    """``--out`` may be absent or a previous demonstration set (replaced); anything else is
+    refused rather than overwritten."""
+    if not out.exists() and not out.is_symlink():
+        return
+    if not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a folder; refusing to replace it with a demonstration set")
+    if any(out.iterdir()) and not (out / "demos.npz").exists():
+        raise InputError(
+            f"--out {out}: is a folder that holds no demonstration set (no demos.npz); refusing to replace it"
         )
-    return params, goals
 
 
-def _write_json(path: Path, data: dict) -> None:
-    text = json.dumps(data, indent=2, sort_keys=True) + "\n"
-    atomic_write(path, lambda tmp: tmp.write_text(text))
-
-
-def run(args: argparse.Namespace, params: CollectParams, goals) -> dict:
+def run(args: argparse.Namespace, params: CollectParams, env: EnvParams, goals) -> dict:
     from gcpo import plotting
     from gcpo.demos.collect import LAST_STATS, collect
     from gcpo.demos.dataset import DemoSet
     from gcpo.demos.mirror import mirror_demos
 
     t0 = time.perf_counter()
-    env_kwargs = {
-        "goal_space": params.goal_space,
-        "reward_type": params.reward_type,
-        "max_episode_steps": params.max_episode_steps,
-    }
+    env_kwargs = params.env_kwargs(env)
     episodes = collect(
         goals,
         ("pid", params.demonstrator),
@@ -95,7 +99,7 @@ def run(args: argparse.Namespace, params: CollectParams, goals) -> dict:
         desc=f"collect_demos ({params.demonstrator})",
     )
     stats = dict(LAST_STATS)
-    pid = DemoSet.from_episodes(episodes, source="pid", iteration=0, meta={"stage": SECTION, "params": to_dict(params)})
+    pid = DemoSet.from_episodes(episodes, source="pid", iteration=0, meta={"stage": SECTION, "params": outcome_dict(params, SECTION), "env": env_kwargs})
     pid_summary = pid.summary()
     demos = pid
     mirror_stats = None
@@ -103,7 +107,7 @@ def run(args: argparse.Namespace, params: CollectParams, goals) -> dict:
     if params.mirror:
         demos, mirror_stats = mirror_demos(pid, env_kwargs=env_kwargs, seed=params.seed, n_workers=params.n_workers)
     t_mirror = time.perf_counter() - t1
-    demos.save(args.out)
+    demos.save(args.out)  # atomic: the previous set, or the complete new one
 
     s = demos.summary()
     steps = int(sum(e.length for e in episodes))
@@ -136,7 +140,7 @@ def run(args: argparse.Namespace, params: CollectParams, goals) -> dict:
         "reused_chunks": stats["reused_chunks"],
         "content_hash": demos.content_hash(),
     }
-    _write_json(Path(args.metrics), metrics)
+    write_json(Path(args.metrics), metrics)
 
     plots = Path(args.plots)
     plotting.write_length_csv(plots / "lengths.csv", demos.length, bin_width=20, max_length=params.max_episode_steps)
@@ -146,20 +150,21 @@ def run(args: argparse.Namespace, params: CollectParams, goals) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The stage; its exit status (2 after one ``error:`` line for a bad parameter or input)."""
+    return exit_status(_main, argv)
+
+
+def _main(argv: list[str] | None) -> None:
     args = parse_args(argv)
-    try:
-        params, goals = validate(args.params)
-    except ParamsError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    m = run(args, params, goals)
+    params, env, goals = validate(args.params)
+    check_out(Path(args.out))
+    m = run(args, params, env, goals)
     print(
         f"collect_demos: {m['pid_successes']}/{m['goals_tried']} goals flown successfully by the PID, "
         f"{m['n_trajectories']} demonstrations ({m['coverage_pct']:.1f} % coverage, "
         f"{m['mirror_added']} from mirroring), length {m['length_mean']:.0f} ± {m['length_std']:.0f}, "
         f"{m['steps_per_s']:.0f} steps/s -> {args.out}"
     )
-    return 0
 
 
 if __name__ == "__main__":

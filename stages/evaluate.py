@@ -17,7 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gcpo import pipeline as pl  # noqa: E402
 from gcpo.config import EnvParams, EvaluateParams, load_section, load_seeds, read_params  # noqa: E402
-from gcpo.stage_cli import parser, run_stage  # noqa: E402
+from gcpo.stage_cli import parser, require_seed_dirs, run_stage  # noqa: E402
 
 
 def main() -> None:
@@ -31,10 +31,10 @@ def main() -> None:
     p = load_section(EvaluateParams, "evaluate", params=raw)
     env = load_section(EnvParams, "env", params=raw)
     seeds = load_seeds(params=raw)
-    jobs = [
-        dict(method=args.method, model_dir=str(Path(args.models) / f"seed_{s}"), p=p, env=env, replicate=s)
-        for s in seeds
-    ]
+    dirs = require_seed_dirs(args.models, seeds, "--models", [pl.ACTOR_FILES[args.method]])
+    for d in dirs:
+        pl.load_actor(args.method, d)  # a corrupt model stops the stage here, before any work
+    jobs = [dict(method=args.method, model_dir=str(d), p=p, env=env, replicate=s) for s, d in zip(seeds, dirs)]
     results = pl.run_replicates(pl.evaluate, jobs)
     rows = [
         {"seed": res["metrics"]["seed"], "v": g[0], "mu": g[1], "chi": g[2]}

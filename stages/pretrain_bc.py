@@ -16,7 +16,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gcpo import pipeline as pl  # noqa: E402
 from gcpo.config import BCParams, EnvParams, ParamsError, load_section, load_seeds, read_params  # noqa: E402
-from gcpo.stage_cli import parser, run_stage  # noqa: E402
+from gcpo.files import staged_dir  # noqa: E402
+from gcpo.stage_cli import parser, require_dir, run_stage  # noqa: E402
 
 
 def demos_path(root: Path, k: int) -> Path:
@@ -34,16 +35,26 @@ def main() -> None:
     p = load_section(BCParams, "pretrain_bc", params=raw)
     env = load_section(EnvParams, "env", params=raw)
     seeds = load_seeds(params=raw)
-    src = demos_path(Path(args.demos), p.demos)
-    if not (src / "demos.npz").exists():
+    root = require_dir(args.demos, "--demos")
+    src = demos_path(root, p.demos)
+    if not src.exists():
+        have = sorted(int(d.name[1:]) for d in [root / "d0", *sorted((root / "refined").glob("d*"))] if d.is_dir() and d.name[1:].isdigit())
         raise ParamsError(
-            f"pretrain_bc.demos = {p.demos} names {src}, which does not exist; allowed: 0 or 1..refine_demos.iterations"
+            f"pretrain_bc.demos = {p.demos} names {src}, which does not exist; allowed: one of {have} "
+            f"(0 = D^0, 1..refine_demos.iterations = the refined sets)"
         )
-    out = Path(args.out)
-    tmp = pl.atomic_dir(out)
-    jobs = [dict(demos_dir=str(src), p=p, env=env, replicate=s, out_dir=str(tmp / f"seed_{s}")) for s in seeds]
-    results = pl.run_replicates(pl.pretrain_bc, jobs)
-    pl.commit_dir(tmp, out)
+    from gcpo.demos.dataset import DemoSet
+
+    n_total = DemoSet.load(src).n_trajectories  # checks the set before any work
+    n_used = min(n_total, max(1, int(round(p.fraction * n_total)))) if n_total else 0
+    if n_used < 2:
+        raise ParamsError(
+            f"pretrain_bc.fraction = {p.fraction} keeps {n_used} of the {n_total} demonstrations in {src}; "
+            f"allowed: a fraction that keeps at least 2 (>= {2 / max(n_total, 1):.4g})"
+        )
+    with staged_dir(args.out) as tmp:
+        jobs = [dict(demos_dir=str(src), p=p, env=env, replicate=s, out_dir=str(tmp / f"seed_{s}")) for s in seeds]
+        results = pl.run_replicates(pl.pretrain_bc, jobs)
     rows = [dict(r, seed=res["metrics"]["seed"]) for res in results for r in res["history"]]
     pl.write_csv(Path(args.plots) / "loss.csv", rows, ["seed", "epoch", "train_loss", "val_loss"])
     from gcpo.figures import plot_bc_loss

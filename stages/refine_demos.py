@@ -17,7 +17,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gcpo import pipeline as pl  # noqa: E402
 from gcpo.config import CollectParams, EnvParams, RefineParams, load_section, make_grid, read_params  # noqa: E402
-from gcpo.stage_cli import parser, run_stage  # noqa: E402
+from gcpo.files import staged_dir  # noqa: E402
+from gcpo.stage_cli import parser, require_dir, run_stage  # noqa: E402
 
 
 def main() -> None:
@@ -37,19 +38,19 @@ def main() -> None:
     from gcpo.demos.dataset import DemoSet
     from gcpo.demos.irpo import d0_metrics, refine_demos, refine_key
 
+    collect_p.env_kwargs(env)  # the demonstrations' env must be valid for this task's env section
+    require_dir(args.d0, "--d0")
     d0 = DemoSet.load(args.d0)
     n_grid = len(make_grid(collect_p.grid))
     work = Path(args.cache) / refine_key(d0, refine, collect_p, env)
     results = refine_demos(
         d0, refine=refine, collect_params=collect_p, env=env, work_dir=work, progress=not args.no_progress, log=pl.log
     )
-    out = Path(args.out)
-    tmp = pl.atomic_dir(out)
-    for r in results:
-        r.demos.save(tmp / f"d{r.k}")
+    with staged_dir(args.out) as tmp:
+        for r in results:
+            r.demos.save(tmp / f"d{r.k}")
+        pl.write_json(tmp / "index.json", {"iterations": refine.iterations, "sets": [f"d{r.k}" for r in results]})
     rows = [d0_metrics(d0, n_grid)] + [r.metrics for r in results]
-    pl.write_json(tmp / "index.json", {"iterations": refine.iterations, "sets": [f"d{r.k}" for r in results]})
-    pl.commit_dir(tmp, out)
     pl.write_json(args.metrics, {f"d{row['iteration']}": row for row in rows})
     pl.write_csv(Path(args.plots) / "iterations.csv", rows, ["iteration", "n_trajectories", "coverage_pct", "length_mean", "smoothness_mean", "replaced", "added"])
     from gcpo.figures import plot_refinement

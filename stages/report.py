@@ -5,7 +5,6 @@
 
 from __future__ import annotations
 
-import json
 import shutil
 import sys
 from pathlib import Path
@@ -14,8 +13,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gcpo import pipeline as pl  # noqa: E402
 from gcpo.config import BCParams, EnvParams, load_section, load_seeds, read_params  # noqa: E402
-from gcpo.files import atomic_write  # noqa: E402
-from gcpo.stage_cli import parser, run_stage  # noqa: E402
+from gcpo.files import InputError, atomic_write, read_json  # noqa: E402
+from gcpo.stage_cli import parser, require_dir, run_stage  # noqa: E402
 
 FIGURES = [
     ("collect_demos/coverage.png", "PID demonstrations: success over (mu, chi) per speed band"),
@@ -46,27 +45,34 @@ def main() -> None:
 
     from gcpo.report import aggregate, ordering_checks, results_table
 
+    require_dir(args.metrics, "--metrics")
     rows = []
     for method in pl.EVAL_METHODS:
         f = Path(args.metrics) / "evaluate" / f"{method}.json"
         if not f.exists():
             continue
-        m = json.loads(f.read_text())
+        m = read_json(f, "evaluation metrics", keys=["per_seed"])
+        if not isinstance(m["per_seed"], dict):
+            raise InputError(f"{f}: per_seed is not a mapping of seeds to metrics")
         for seed, r in m["per_seed"].items():
+            if not isinstance(r, dict) or not str(seed).isdigit():
+                raise InputError(f"{f}: per_seed[{seed!r}] is not a seed's metrics")
             rows.append(dict(r, method=method, demos=bc.demos, seed=int(seed)))
+    if not rows:
+        raise InputError(f"--metrics {args.metrics}: holds no evaluation metrics (evaluate/<method>.json); run the evaluate stages first")
     agg = aggregate(rows)
     out = Path(args.out)
     figdir = out.parent / "figures"
-    if figdir.exists():
-        shutil.rmtree(figdir)
-    figdir.mkdir(parents=True)
+    figdir.mkdir(parents=True, exist_ok=True)
     links = []
-    for rel, caption in FIGURES:
+    for rel, caption in FIGURES:  # only the report's own figures are written or removed
         src = Path(args.plots) / rel
+        dst = figdir / rel.replace("/", "__")
         if src.exists():
-            dst = figdir / rel.replace("/", "__")
-            shutil.copyfile(src, dst)
+            atomic_write(dst, lambda tmp, src=src: shutil.copyfile(src, tmp), suffix=".png")
             links.append(f"![{caption}](figures/{dst.name})\n\n*{caption}*\n")
+        else:
+            dst.unlink(missing_ok=True)
     n_goals = rows[0]["n_goals"] if rows else 0
     text = [
         "# Results",

@@ -22,7 +22,8 @@ import numpy as np  # noqa: E402
 
 from gcpo import pipeline as pl  # noqa: E402
 from gcpo.config import EnvParams, ParamsError, TrainParams, load_section, load_seeds, read_params  # noqa: E402
-from gcpo.stage_cli import parser, run_stage  # noqa: E402
+from gcpo.files import InputError, staged_dir  # noqa: E402
+from gcpo.stage_cli import parser, require_seed_dirs, run_stage  # noqa: E402
 
 
 def main() -> None:
@@ -39,26 +40,34 @@ def main() -> None:
     env = load_section(EnvParams, "env", params=raw)
     seeds = load_seeds(params=raw)
     if (args.variant == "gcpo_no_pretrain") != (args.init is None):
-        raise SystemExit("error: --init is required for gcpo and gcpo_no_curriculum, and refused for gcpo_no_pretrain")
+        raise InputError("--init is required for gcpo and gcpo_no_curriculum, and refused for gcpo_no_pretrain")
+    init_dirs: list = [None] * len(seeds)
+    if args.init is not None:
+        from gcpo.rl.policies import load_sb3_model
+        from gcpo.rl import KLRegularizedPPO
+
+        init_dirs = require_seed_dirs(args.init, seeds, "--init", ["model.zip"])
+        for d in init_dirs:
+            load_sb3_model(KLRegularizedPPO, d / "model.zip")  # a corrupt model stops the stage before any work
     expert = None
-    if p.curriculum.sampler == "expert":
+    if pl.variant_params(args.variant, p).curriculum.sampler == "expert":
         if args.demos is None:
             raise ParamsError("train_gcpo.curriculum.sampler = 'expert' needs the demonstrations (--demos)")
         from gcpo.demos.dataset import DemoSet
 
         d0 = DemoSet.load(args.demos)
         expert = np.asarray(d0.tried_goal)[np.asarray(d0.tried_success)]
-    out = Path(args.out)
-    tmp = pl.atomic_dir(out)
-    jobs = [
-        dict(
-            variant=args.variant, init_dir=None if args.init is None else str(Path(args.init) / f"seed_{s}"),
-            p=p, env=env, replicate=s, out_dir=str(tmp / f"seed_{s}"), expert_goals=expert,
-        )
-        for s in seeds
-    ]
-    results = pl.run_replicates(pl.train_gcpo, jobs)
-    pl.commit_dir(tmp, out)
+        if len(expert) == 0:
+            raise InputError(f"--demos {args.demos}: holds no successful demonstration, so the 'expert' sampler has no goals")
+    with staged_dir(args.out) as tmp:
+        jobs = [
+            dict(
+                variant=args.variant, init_dir=None if d is None else str(d),
+                p=p, env=env, replicate=s, out_dir=str(tmp / f"seed_{s}"), expert_goals=expert,
+            )
+            for s, d in zip(seeds, init_dirs)
+        ]
+        results = pl.run_replicates(pl.train_gcpo, jobs)
     from gcpo.figures import training_figures
 
     training_figures([res["history"] for res in results], Path(args.plots), env.goal_space, title=args.variant)

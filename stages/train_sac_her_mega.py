@@ -13,6 +13,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gcpo import pipeline as pl  # noqa: E402
 from gcpo.config import EnvParams, SACParams, load_section, load_seeds, read_params  # noqa: E402
+from gcpo.files import staged_dir  # noqa: E402
 from gcpo.stage_cli import parser, run_stage  # noqa: E402
 
 
@@ -25,11 +26,9 @@ def main() -> None:
     p = load_section(SACParams, "train_sac_her_mega", params=raw)
     env = load_section(EnvParams, "env", params=raw)
     seeds = load_seeds(params=raw)
-    out = Path(args.out)
-    tmp = pl.atomic_dir(out)
-    jobs = [dict(p=p, env=env, replicate=s, out_dir=str(tmp / f"seed_{s}")) for s in seeds]
-    results = pl.run_replicates(pl.train_sac_her_mega, jobs)
-    pl.commit_dir(tmp, out)
+    with staged_dir(args.out) as tmp:
+        jobs = [dict(p=p, env=env, replicate=s, out_dir=str(tmp / f"seed_{s}")) for s in seeds]
+        results = pl.run_replicates(pl.train_sac_her_mega, jobs)
     pl.write_json(args.metrics, pl.flat_summary([res["metrics"] for res in results]))
 
 

@@ -18,8 +18,8 @@ TINY: dict[str, Any] = {
     },
     "refine_demos": {
         "iterations": 1,
-        "bc_epochs": 2,
-        "warmup_steps": 1024,
+        "bc": {"epochs": 2},
+        "warmup": {"max_steps": 2048, "n_envs": 4, "n_steps": 256, "batch_size": 512},
         "n_workers": 1,
         "chunk_size": 16,
         "ppo": {"total_steps": 1024, "n_envs": 4, "n_steps": 256, "batch_size": 512},

@@ -8,9 +8,12 @@ and flies only the missing ones, so a killed collection resumes where it stopped
 
 ``<key>`` is a hash of everything that determines the result (:func:`collection_key`): the goals,
 the controller spec (for a policy, the file's bytes), the env kwargs, the seed, the chunking, and
-the source of the env, the rollout code and the PID module. A changed grid or controller therefore
-never reuses stale chunks; each chunk file carries the key too and is rejected if it does not
-match or cannot be read.
+the source of every file a collection can execute: the import closure of this module
+(:func:`gcpo.codedeps.import_closure`: the env, the rollout and PID code, and the policy-loading
+code of ``gcpo.rl`` that :class:`~gcpo.demos.rollout.PolicyController` imports), plus, for an
+``("import", ...)`` controller, the closure of the factory's module. A changed grid, controller or
+code therefore never reuses stale chunks; each chunk file carries the key too and is rejected if it
+does not match or cannot be read.
 
 Results do not depend on ``n_workers`` or on ``chunk_size``: goal ``i`` is always flown from the
 env's exact reset with seed ``episode_seed(seed, i)`` and a freshly reset controller.
@@ -45,17 +48,11 @@ from gcpo.files import atomic_write
 CHUNK_FORMAT = "gcpo-collect-chunk/1"
 """version tag of the chunk files (part of the key)"""
 
-_ROOT = Path(__file__).resolve().parents[1]
-_CODE_FILES = (
-    "envs/vvc_env.py",
-    "envs/sim.py",
-    "envs/goals.py",
-    "envs/props.py",
-    "envs/encoding.py",
-    "demos/rollout.py",
-    "demos/pid.py",
-)
-"""sources whose content is part of the key (a changed PID or env never reuses old chunks)"""
+_ROOT = Path(__file__).resolve().parents[2]
+"""the folder that holds the ``gcpo`` package (the repository root in a checkout)"""
+
+_NOT_IN_KEY = frozenset({"gcpo/codedeps.py"})
+"""in the closure (the key is computed with it) but it decides what is hashed, not what is flown"""
 
 
 # ---------------------------------------------------------------------------- keys
@@ -67,11 +64,27 @@ def _file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _code_fingerprint() -> dict[str, str]:
+def _code_files(root: Path | None = None) -> list[str]:
+    """Repo-relative paths of the sources whose content is part of the key: the import closure of
+    this module (a changed env, rollout, PID or policy code never reuses old chunks)."""
+    from gcpo.codedeps import import_closure
+
+    return [f for f in import_closure("gcpo.demos.collect", _ROOT if root is None else root) if f not in _NOT_IN_KEY]
+
+
+def _hash_files(root: Path, files: Iterable[str]) -> dict[str, str]:
     out = {}
-    for rel in _CODE_FILES:
-        p = _ROOT / rel
-        out[rel] = _file_sha256(p) if p.exists() else "missing"
+    for rel in files:
+        p = root / rel
+        out[rel] = _file_sha256(p) if p.is_file() else "missing"
+    return out
+
+
+def _code_fingerprint(root: Path | None = None) -> dict[str, str]:
+    """sha256 of every file of :func:`_code_files` (under ``root``, default this checkout) and the
+    JSBSim version."""
+    root = _ROOT if root is None else Path(root)
+    out = _hash_files(root, _code_files(root))
     try:
         import jsbsim
 
@@ -83,11 +96,11 @@ def _code_fingerprint() -> dict[str, str]:
 
 def _spec_fingerprint(spec: ControllerSpec) -> Any:
     spec = check_spec(spec)
-    if spec[0] == "policy":
+    if spec[0] == "policy":  # the code that loads and runs it is in the closure (_code_files)
         p = Path(spec[1])
         return ["policy", _file_sha256(p) if p.exists() else f"missing:{p}"]
     out = [spec[0], spec[1], dict(spec[2]) if len(spec) > 2 and spec[2] else {}]
-    if spec[0] == "import":  # the factory's module source is part of what determines the result
+    if spec[0] == "import":  # the factory's module (and, under the repository, what it imports)
         import importlib.util
 
         try:
@@ -95,7 +108,15 @@ def _spec_fingerprint(spec: ControllerSpec) -> Any:
         except (ImportError, ValueError):
             found = None
         origin = getattr(found, "origin", None)
-        out.append(_file_sha256(Path(origin)) if origin and Path(origin).is_file() else "unknown")
+        if not (origin and Path(origin).is_file()):
+            out.append("unknown")
+        else:
+            origin_path = Path(origin).resolve()
+            out.append(_file_sha256(origin_path))
+            if origin_path.is_relative_to(_ROOT):
+                from gcpo.codedeps import import_closure
+
+                out.append(_hash_files(_ROOT, import_closure(origin_path, _ROOT)))
     return out
 
 

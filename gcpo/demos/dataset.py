@@ -42,7 +42,6 @@ place, so an interrupted save never leaves a set that looks complete.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import shutil
 import tempfile
@@ -54,7 +53,8 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from gcpo.demos.rollout import REASON_CODE, REASONS, Episode
-from gcpo.files import atomic_write, zip_entry
+from gcpo.files import InputError, MissingInputError, atomic_write, json_text, one_line, read_json, zip_entry
+from gcpo.quality import control_smoothness  # noqa: F401  (re-exported: I_s of demos and policies alike)
 
 FORMAT = "gcpo-demoset"
 VERSION = 1
@@ -126,36 +126,6 @@ def read_npz(path: str | Path) -> dict[str, np.ndarray]:
     """Every array of an ``.npz`` file, read into memory (no pickles allowed)."""
     with np.load(path, allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
-
-
-# ---------------------------------------------------------------------------- smoothness
-def control_smoothness(actions: np.ndarray, fs: float = 10.0) -> float:
-    """Control smoothness I_s of one trajectory (Mysore et al. 2021; lower is smoother).
-
-    For each action channel x (``actions`` is ``(T,)`` or ``(T, C)``), with the one-sided
-    amplitude spectrum of the FFT, ``M_i = 2/T |X_i|``, at the frequencies ``f_i`` of the
-    ``n = T // 2`` bins from 0 to ``fs/2`` (the CAPS reference code's spacing,
-    ``linspace(0, fs/2, n)``)::
-
-        I_s = 2 / (n fs) * sum_i M_i f_i
-
-    i.e. the mean over bins of the amplitude times the frequency normalised by the Nyquist
-    frequency. The result is averaged over channels. A constant signal scores its DC term times
-    f_0 = 0, i.e. 0 (up to rounding); a trajectory shorter than 2 steps scores 0.
-    """
-    a = np.asarray(actions, dtype=np.float64)
-    if a.ndim == 1:
-        a = a[:, None]
-    if a.ndim != 2:
-        raise ValueError(f"actions must have shape (T,) or (T, C), got {a.shape}")
-    t = a.shape[0]
-    n = t // 2
-    if n < 1 or a.shape[1] == 0:
-        return 0.0
-    amp = 2.0 / t * np.abs(np.fft.fft(a, axis=0)[:n])  # (n, C)
-    freqs = np.linspace(0.0, fs / 2.0, n)
-    per_channel = 2.0 / (n * fs) * np.sum(amp * freqs[:, None], axis=0)
-    return float(np.mean(per_channel))
 
 
 def goal_key(goal: Iterable[float]) -> tuple[float, float, float]:
@@ -505,8 +475,7 @@ class DemoSet:
                 "info": self.meta,
             }
             with open(tmp / "meta.json", "w") as fh:
-                json.dump(meta, fh, indent=2, sort_keys=True, default=_json_default)
-                fh.write("\n")
+                fh.write(json_text(meta))
                 fh.flush()
                 os.fsync(fh.fileno())
             os.chmod(tmp, 0o755)
@@ -524,25 +493,74 @@ class DemoSet:
 
     @classmethod
     def load(cls, path: str | Path) -> "DemoSet":
-        """Read a set written by :meth:`save`; refuse one that is incomplete or altered."""
+        """Read a set written by :meth:`save`; refuse one that is incomplete or altered.
+
+        Every refusal is a :class:`gcpo.files.InputError` naming the path (a
+        :class:`~gcpo.files.MissingInputError`, also a ``FileNotFoundError``, for a missing folder
+        or file): a missing folder or file, a ``meta.json`` that is not valid JSON or not the
+        object :meth:`save` writes, a ``demos.npz`` that is truncated or not an ``.npz``, lacks an
+        array or holds one of the wrong dtype or shape, arrays that are not one consistent set
+        (offsets, lengths, codes), and arrays that do not match the ``content_hash``.
+        """
         path = Path(path)
+        if not path.exists():
+            raise MissingInputError(f"demonstration set {path} does not exist")
+        if not path.is_dir():
+            raise InputError(f"{path} is not a demonstration set: it is a file, not a folder")
         meta_path, npz_path = path / "meta.json", path / "demos.npz"
-        if not meta_path.exists() or not npz_path.exists():
-            raise FileNotFoundError(f"{path} is not a demonstration set (needs demos.npz and meta.json)")
-        meta = json.loads(meta_path.read_text())
-        if meta.get("format") != FORMAT or meta.get("version") != VERSION:
-            raise ValueError(f"{path}: format {meta.get('format')!r} v{meta.get('version')} is not {FORMAT} v{VERSION}")
-        arrays = read_npz(npz_path)
-        missing = [n for n in ARRAY_NAMES if n not in arrays]
+        missing = [p.name for p in (npz_path, meta_path) if not p.is_file()]
         if missing:
-            raise ValueError(f"{path}/demos.npz lacks arrays {missing}")
-        for n in ARRAY_NAMES:
-            if arrays[n].dtype.str != _DTYPES[n]:
-                raise ValueError(f"{path}/demos.npz: {n} has dtype {arrays[n].dtype.str}, expected {_DTYPES[n]}")
-        ds = cls(**{n: arrays[n] for n in ARRAY_NAMES}, meta=meta.get("info") or {})
-        if ds.content_hash() != meta.get("content_hash"):
-            raise ValueError(f"{path}: the arrays do not match the content_hash in meta.json (altered or incomplete)")
+            raise MissingInputError(f"{path} is not a demonstration set: missing {' and '.join(missing)}")
+        meta = _read_meta(meta_path)
+        if meta["format"] != FORMAT or meta["version"] != VERSION:
+            raise InputError(f"{path}: format {meta['format']!r} v{meta['version']} is not {FORMAT} v{VERSION}")
+        arrays = _read_arrays(npz_path)
+        try:
+            ds = cls(**{n: arrays[n] for n in ARRAY_NAMES}, meta=meta.get("info") or {})
+        except ValueError as e:
+            raise InputError(f"{npz_path} is not a consistent demonstration set: {e}") from None
+        if ds.content_hash() != meta["content_hash"]:
+            raise InputError(f"{path}: the arrays do not match the content_hash in meta.json (altered or incomplete)")
         return ds
+
+
+_META_KEYS = ("format", "version", "content_hash")
+_META_TYPES = {"format": str, "version": int, "content_hash": str}
+
+
+def _read_meta(meta_path: Path) -> dict[str, Any]:
+    """``meta.json`` of a set, checked to be the object :meth:`DemoSet.save` writes."""
+    meta = read_json(meta_path, "demonstration-set metadata", keys=_META_KEYS)
+    wanted = f"a JSON object with keys {', '.join(_META_KEYS)}"
+    for key, typ in _META_TYPES.items():
+        v = meta[key]
+        if not isinstance(v, typ) or isinstance(v, bool):
+            raise InputError(f"{meta_path} is not {wanted} ({key} is {v!r}, not a {typ.__name__})")
+    if not isinstance(meta.get("info") or {}, dict):
+        raise InputError(f"{meta_path} is not {wanted} (info is a {type(meta['info']).__name__}, not an object)")
+    return meta
+
+
+def _read_arrays(npz_path: Path) -> dict[str, np.ndarray]:
+    """The arrays of ``demos.npz``, checked for presence, dtype and number of dimensions/width."""
+    if not zipfile.is_zipfile(npz_path):  # reads only the end of the file
+        raise InputError(f"{npz_path} is truncated or not an .npz archive (no zip directory at its end)")
+    try:
+        arrays = read_npz(npz_path)
+    except Exception as e:  # a damaged member: BadZipFile, a bad CRC, a short .npy, a pickle...
+        raise InputError(f"{npz_path} is truncated or not an .npz archive ({type(e).__name__}: {one_line(e)})") from None
+    missing = [n for n in ARRAY_NAMES if n not in arrays]
+    if missing:
+        raise InputError(f"{npz_path} is not a demonstration set: it lacks the arrays {', '.join(missing)}")
+    for n in ARRAY_NAMES:
+        a = arrays[n]
+        if a.dtype.str != _DTYPES[n]:
+            raise InputError(f"{npz_path}: {n} has dtype {a.dtype.str}, expected {_DTYPES[n]}")
+        want = (None, _WIDTH[n]) if n in _WIDTH else (None,)
+        if a.ndim != len(want) or (len(want) == 2 and a.shape[1] != want[1]):
+            shape = "(rows, %d)" % want[1] if len(want) == 2 else "(rows,)"
+            raise InputError(f"{npz_path}: {n} has shape {a.shape}, expected {shape}")
+    return arrays
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -569,12 +587,4 @@ def _pack(episodes: Sequence[Episode], source: Sequence[int], iteration: Sequenc
     }
 
 
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    return repr(o)
 

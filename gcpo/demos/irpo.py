@@ -27,7 +27,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
 
 from gcpo.config import (
     BCParams,
@@ -38,9 +37,11 @@ from gcpo.config import (
     TrainParams,
     WarmupParams,
     make_grid,
+    outcome_dict,
     to_dict,
 )
 from gcpo.demos.dataset import DemoSet
+from gcpo.files import staged_dir
 
 
 @dataclass(frozen=True)
@@ -56,24 +57,20 @@ def refine_key(d0: DemoSet, refine: RefineParams, collect: CollectParams, env: E
     """A hash of everything that determines the refined sets (names the resume directory)."""
     doc = {
         "d0": d0.content_hash(),
-        "refine": to_dict(refine),
-        "collect": to_dict(collect),
+        "refine": outcome_dict(refine, "refine_demos"),
+        "collect": outcome_dict(collect, "collect_demos"),
         "env": to_dict(env),
-        "version": 1,
+        "version": 2,
     }
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def iteration_params(refine: RefineParams, env: EnvParams) -> tuple[BCParams, WarmupParams, TrainParams]:
     """The learner's parameter sections for one IRPO iteration."""
-    bc = BCParams(epochs=refine.bc_epochs, batch_size=refine.bc_batch_size, eval_goals=0)
-    warm = WarmupParams(
-        max_steps=refine.warmup_steps, n_envs=refine.ppo.n_envs, log_std=refine.ppo.log_std,
-        reward_scale=refine.ppo.reward_scale,
-    )
+    bc = BCParams(**to_dict(refine.bc), demos=0, fraction=1.0)
     # no curriculum: goals uniform on the desired space; one evaluation at the start and the end
-    cur = CurriculumParams(sampler="none", n_eval_goals=32, eval_freq=max(1, refine.ppo.total_steps))
-    return bc, warm, TrainParams(ppo=refine.ppo, curriculum=cur)
+    cur = CurriculumParams(sampler="none", n_eval_goals=refine.eval_goals, eval_freq=max(1, refine.ppo.total_steps))
+    return bc, refine.warmup, TrainParams(ppo=refine.ppo, curriculum=cur)
 
 
 def _done(path: Path) -> bool:
@@ -99,13 +96,7 @@ def refine_demos(
     work.mkdir(parents=True, exist_ok=True)
     bc_p, warm_p, train_p = iteration_params(refine, env)
     grid = make_grid(collect_params.grid)
-    rollout_env = {
-        "goal_space": collect_params.goal_space,
-        "reward_type": collect_params.reward_type,
-        "max_episode_steps": collect_params.max_episode_steps,
-        "delta": env.delta,
-        "n_r": env.n_r,
-    }
+    rollout_env = collect_params.env_kwargs(env)
     prev = d0
     prev_dir = work / "d0"
     if not _done(prev_dir / "demos.npz"):
@@ -124,22 +115,19 @@ def refine_demos(
         rep = refine.seed  # one learner replicate per iteration
         if not _done(it / "bc" / "policy.pt"):
             log(f"refine_demos: iteration {k}: BC on {prev.n_trajectories} demonstrations")
-            tmp = pl.atomic_dir(it / "bc")
-            pl.pretrain_bc(demos_dir=str(prev_dir), p=bc_p, env=env, replicate=rep, out_dir=str(tmp))
-            pl.commit_dir(tmp, it / "bc")
+            with staged_dir(it / "bc") as tmp:
+                pl.pretrain_bc(demos_dir=str(prev_dir), p=bc_p, env=env, replicate=rep, out_dir=str(tmp))
         if not _done(it / "warmup" / "model.zip"):
             log(f"refine_demos: iteration {k}: value warm-up")
-            tmp = pl.atomic_dir(it / "warmup")
-            pl.warmup_value(bc_dir=str(it / "bc"), p=warm_p, env=env, replicate=rep, out_dir=str(tmp))
-            pl.commit_dir(tmp, it / "warmup")
+            with staged_dir(it / "warmup") as tmp:
+                pl.warmup_value(bc_dir=str(it / "bc"), p=warm_p, env=env, replicate=rep, out_dir=str(tmp))
         if not _done(it / "ppo" / "final_policy.pt"):
             log(f"refine_demos: iteration {k}: KL-PPO for {train_p.ppo.total_steps} steps")
-            tmp = pl.atomic_dir(it / "ppo")
-            pl.train_gcpo(
-                variant="gcpo_no_curriculum", init_dir=str(it / "warmup"), p=train_p, env=env, replicate=rep,
-                out_dir=str(tmp), stage="refine_demos",
-            )
-            pl.commit_dir(tmp, it / "ppo")
+            with staged_dir(it / "ppo") as tmp:
+                pl.train_gcpo(
+                    variant="gcpo_no_curriculum", init_dir=str(it / "warmup"), p=train_p, env=env, replicate=rep,
+                    out_dir=str(tmp), stage="refine_demos",
+                )
         log(f"refine_demos: iteration {k}: rolling the policy out on {len(grid)} grid goals")
         episodes = collect(
             grid, ("policy", str(it / "ppo" / "final_policy.pt")), env_kwargs=rollout_env,

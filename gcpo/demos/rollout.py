@@ -150,38 +150,46 @@ class PolicyController:
 
 
 def load_policy(path: str | Path):
-    """Load an SB3 policy on the CPU from an algorithm zip, a ``policy.save`` file or a pickle."""
-    import torch as th
+    """Load an SB3 policy on the CPU from an algorithm zip, a ``policy.save`` file or a pickle.
+
+    The checks are :mod:`gcpo.rl.policies`' (a missing or unreadable file, or one that holds no
+    policy, is a :class:`gcpo.files.InputError` naming ``path``): a ``.zip`` must pass
+    :func:`~gcpo.rl.policies.check_sb3_zip`; any other file is read by
+    :func:`~gcpo.rl.policies.read_policy_file` and is either a pickled SB3 policy or a
+    ``policy.save`` dict, loaded as :func:`gcpo.rl.policies.load_policy` loads it.
+    """
     from stable_baselines3.common.policies import BasePolicy
 
+    from gcpo.files import InputError, one_line
+    from gcpo.rl.policies import check_sb3_zip, policy_from_saved, read_policy_file
+
     p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f"policy file {str(p)!r} does not exist")
     if p.suffix == ".zip":
         from stable_baselines3.common.save_util import load_from_zip_file
 
-        data, params, _ = load_from_zip_file(p, device="cpu")
-        if data is None or params is None or "policy" not in params:
-            raise ValueError(f"{p} is not an SB3 model zip with a policy")
+        check_sb3_zip(p)
+        try:
+            data, params, _ = load_from_zip_file(p, device="cpu")
+        except Exception as e:
+            raise InputError(f"{p} is an SB3 model zip that cannot be read: {type(e).__name__}: {one_line(e)}") from e
+        if data is None or params is None or "policy" not in params or "policy_class" not in data:
+            raise InputError(f"{p} is not an SB3 model zip with a policy")
         policy_cls = data["policy_class"]
-        policy = policy_cls(
-            observation_space=data["observation_space"],
-            action_space=data["action_space"],
-            lr_schedule=lambda _: 0.0,
-            **(data.get("policy_kwargs") or {}),
-        )
-        policy.load_state_dict(params["policy"])
+        try:
+            policy = policy_cls(
+                observation_space=data["observation_space"],
+                action_space=data["action_space"],
+                lr_schedule=lambda _: 0.0,
+                **(data.get("policy_kwargs") or {}),
+            )
+            policy.load_state_dict(params["policy"])
+        except Exception as e:
+            raise InputError(f"{p} holds a policy that cannot be rebuilt: {type(e).__name__}: {one_line(e)}") from e
         return policy.to("cpu")
-    obj = th.load(p, map_location="cpu", weights_only=False)
+    obj = read_policy_file(p, "cpu")
     if isinstance(obj, BasePolicy):
         return obj.to("cpu")
-    if isinstance(obj, dict) and "data" in obj and "state_dict" in obj:
-        from stable_baselines3.common.policies import ActorCriticPolicy
-
-        policy = ActorCriticPolicy(**obj["data"])
-        policy.load_state_dict(obj["state_dict"])
-        return policy.to("cpu")
-    raise ValueError(f"{p} holds neither an SB3 policy nor a policy.save() dict")
+    return policy_from_saved(obj, p, "cpu")
 
 
 def check_spec(spec: ControllerSpec) -> ControllerSpec:

@@ -12,7 +12,7 @@ from gcpo.envs.goals import (
     goal_distance,
 )
 from gcpo.envs.sim import InitialCondition, JSBSimF16, Simulator
-from gcpo.envs.vvc_env import REWARD_TYPES, TERMINATION_REASONS, VelocityVectorControlEnv
+from gcpo.envs.vvc_env import RECENT_GOALS_KEY, REWARD_TYPES, TERMINATION_REASONS, VelocityVectorControlEnv
 
 ENV_IDS: list[str] = []
 """the registered gymnasium ids, ``gcpo/VVC-{Easy,Medium,Hard}-{MR,NMR}-v0``"""
@@ -32,6 +32,7 @@ __all__ = [
     "ENV_IDS",
     "GOAL_SPACES",
     "N_FEATURES",
+    "RECENT_GOALS_KEY",
     "REWARD_TYPES",
     "TERMINATION_REASONS",
     "DistanceParams",

@@ -3,13 +3,24 @@
 from __future__ import annotations
 
 import math
+import numbers
+import reprlib
+import struct
+from collections.abc import Mapping
 from typing import Any, Callable, Literal, Sequence
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from gcpo.envs.goals import DistanceParams, GoalSpace, get_goal_space, goal_distance, goal_distance_scalar
+from gcpo.envs.goals import (
+    GOAL_SPACES,
+    DistanceParams,
+    GoalSpace,
+    get_goal_space,
+    goal_distance,
+    goal_distance_scalar,
+)
 from gcpo.envs.props import ACTION_HIGH, ACTION_LOW, STATE_HIGH, STATE_LOW
 from gcpo.envs.sim import JSBSimF16, Simulator
 
@@ -23,6 +34,170 @@ _STATE_LOW64 = STATE_LOW.astype(np.float64)
 _STATE_HIGH64 = STATE_HIGH.astype(np.float64)
 
 GoalSource = Callable[[np.random.Generator], "np.ndarray | None"]
+
+RECENT_GOALS_KEY = "recent_achieved_goals"
+"""the NMR step info's key for the achieved goals of the last ``n_r`` steps
+(see :meth:`VelocityVectorControlEnv.recent_achieved_goals`)"""
+
+_PACK3 = struct.Struct("<3d").pack
+_NAN3 = _PACK3(math.nan, math.nan, math.nan)  # a step that does not count (before the episode, or diverged)
+_F32 = np.dtype(np.float32)
+_F64 = np.dtype(np.float64)
+_SHAPE4 = (4,)
+_REPR = reprlib.Repr()
+_REPR.maxstring = 60
+_REPR.maxother = 60
+
+
+def _short(value: Any, limit: int = 100) -> str:
+    """``repr(value)`` on one line, shortened to about ``limit`` characters."""
+    try:
+        r = _REPR.repr(value) if isinstance(value, (list, tuple, dict, set, str, bytes)) else repr(value)
+    except Exception:  # a broken __repr__ must not hide the real error
+        r = f"<{type(value).__name__} object>"
+    r = " ".join(r.split())
+    return r if len(r) <= limit else r[: limit - 3] + "..."
+
+
+def _is_real(x: Any) -> bool:
+    """A real number that is not a bool (``True`` is an ``int`` in Python)."""
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
+
+
+_BOOL_TYPES = frozenset((bool, np.bool_))
+_NONE = object()  # "none found" where None is a value
+
+
+def _holds_bool(seq: list | tuple) -> bool:
+    """Whether a (nested) list holds a bool, which numpy turns into a number next to ints or floats."""
+    return any(_holds_bool(x) if isinstance(x, (list, tuple)) else type(x) in _BOOL_TYPES for x in seq)
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, numbers.Integral) and not isinstance(x, (bool, np.bool_))
+
+
+def _real_array(value: Any, name: str, allowed: str) -> np.ndarray:
+    """``value`` as a float64 array, or ``TypeError`` if it is not made of real numbers.
+
+    Integers and floats of any width are real; bools, complex numbers, strings, bytes and other
+    objects are not. The shape is the caller's to check.
+    """
+    try:
+        a = np.asarray(value)
+    except (ValueError, TypeError):  # ragged nesting, or an object numpy cannot read
+        raise ValueError(f"{name}={_short(value)} is not an array of numbers; allowed: {allowed}") from None
+    if isinstance(value, (list, tuple)) and a.dtype.kind in "iuf" and _holds_bool(value):
+        raise TypeError(f"{name}={_short(value)} holds bools (not numbers); allowed: {allowed}")
+    kind = a.dtype.kind
+    if kind == "O":
+        items = a.ravel().tolist()
+        if a.ndim == 0 or not all(_is_real(x) for x in items):
+            bad = next((x for x in items if not _is_real(x)), value)
+            raise TypeError(f"{name}={_short(value)} holds {type(bad).__name__} values; allowed: {allowed}")
+        try:
+            return a.astype(np.float64)
+        except OverflowError:
+            raise ValueError(f"{name}={_short(value)} holds numbers too large for floats; allowed: {allowed}") from None
+    if kind not in "fiu":
+        raise TypeError(f"{name}={_short(value)} has dtype {a.dtype} (not real numbers); allowed: {allowed}")
+    return a.astype(np.float64, copy=False)
+
+
+def _check_number(name: str, value: Any, allowed: str, ok: Callable[[float], bool]) -> None:
+    if not _is_real(value):
+        raise TypeError(f"{name}={_short(value)} is not a number ({type(value).__name__}); allowed: {allowed}")
+    if not (math.isfinite(value) and ok(float(value))):
+        raise ValueError(f"{name}={value!r} is out of range; allowed: {allowed}")
+
+
+def _check_integer(name: str, value: Any, low: int) -> None:
+    if not _is_int(value):
+        raise TypeError(
+            f"{name}={_short(value)} is not an integer ({type(value).__name__}); allowed: an integer >= {low}"
+        )
+    if value < low:
+        raise ValueError(f"{name}={value!r} is out of range; allowed: an integer >= {low}")
+
+
+def _check_goal_space(spec: Any) -> GoalSpace:
+    allowed = (
+        f"one of {sorted(GOAL_SPACES)}, a GoalSpace, a (low, high) pair of 3 numbers each "
+        "(v [m/s], mu [deg], chi [deg]) or a {'low': ..., 'high': ...} dict"
+    )
+    if isinstance(spec, str):
+        if spec not in GOAL_SPACES:
+            raise ValueError(f"goal_space={spec!r}: unknown goal space {spec!r}; allowed: {allowed}")
+        return GOAL_SPACES[spec]
+    if isinstance(spec, GoalSpace):
+        return spec
+    if isinstance(spec, Mapping):
+        bounds = [spec.get("low"), spec.get("high")]
+        name = spec.get("name", "custom")
+        if not isinstance(name, str):
+            raise TypeError(f"goal_space={_short(spec)}: its name {_short(name)} is not a string; allowed: {allowed}")
+    elif (isinstance(spec, (list, tuple)) and len(spec) == 2) or (
+        isinstance(spec, np.ndarray) and spec.shape[:1] == (2,)
+    ):
+        bounds = list(spec)
+    else:
+        raise TypeError(f"goal_space={_short(spec)} is a {type(spec).__name__}; allowed: {allowed}")
+    for bound in bounds:
+        try:
+            b = _real_array(bound, "bound", allowed) if bound is not None else None
+        except TypeError:
+            raise TypeError(
+                f"goal_space={_short(spec)}: bound {_short(bound)} is not 3 numbers; allowed: {allowed}"
+            ) from None
+        except ValueError:
+            b = None
+        if b is None or b.shape != (3,):
+            raise ValueError(f"goal_space={_short(spec)}: bound {_short(bound)} is not 3 numbers; allowed: {allowed}")
+    try:
+        return get_goal_space(spec if isinstance(spec, Mapping) else (tuple(bounds[0]), tuple(bounds[1])))
+    except ValueError as e:
+        raise ValueError(
+            f"goal_space={_short(spec)}: {e}; allowed: finite bounds, low <= high, v > 0 m/s, "
+            "mu in [-90, 90] deg, chi in [-180, 180] deg"
+        ) from None
+
+
+def _check_distance(distance: Any) -> None:
+    if not isinstance(distance, DistanceParams):
+        raise TypeError(f"distance={_short(distance)} is a {type(distance).__name__}; allowed: a DistanceParams")
+    for field in ("w_v", "w_d", "sigma_v", "sigma_d"):
+        value = getattr(distance, field)
+        weight = field.startswith("w")
+        allowed = "a finite number >= 0" if weight else "a finite number > 0"
+        if not _is_real(value):
+            raise TypeError(f"distance.{field}={_short(value)} is not a number; allowed: {allowed}")
+        if not (math.isfinite(value) and (value >= 0 if weight else value > 0)):
+            raise ValueError(f"distance.{field}={value!r} is out of range; allowed: {allowed}")
+    if distance.w_v == 0 and distance.w_d == 0:
+        raise ValueError(
+            f"distance={distance!r} has both weights 0 (every state would be a success); allowed: w_v + w_d > 0"
+        )
+
+
+def _check_simulator(simulator: Any) -> None:
+    if simulator is None:
+        return
+    missing = [m for m in ("reset", "step") if not callable(getattr(simulator, m, None))]
+    if not hasattr(simulator, "trim_action"):
+        missing.append("trim_action")
+    if missing:
+        raise TypeError(
+            f"simulator={_short(simulator)} lacks {missing}; allowed: None (JSBSim F-16) or an object with "
+            "reset() -> state, step(action) -> state and trim_action (gcpo.envs.sim.Simulator)"
+        )
+
+
+def _penalty(info: Mapping[str, Any]) -> float:
+    """A step info's failure penalty (0 when it has none, e.g. a reset info)."""
+    p = info.get("failure_penalty", 0.0)
+    if not _is_real(p):
+        raise TypeError(f"info['failure_penalty']={_short(p)} is not a number; allowed: a step info of this env")
+    return float(p)
 
 
 class VelocityVectorControlEnv(gym.Env):
@@ -61,7 +236,9 @@ class VelocityVectorControlEnv(gym.Env):
     the F-16's flight-control system (``fcs/*-cmd-norm``). The elevator command is added to the
     pitch trim, so ``(0, 0, 0, throttle_trim)`` holds the trimmed level flight (see
     :attr:`trim_action`). Throttle 0.5 is full military power, 1.0 full afterburner. Actions
-    outside the box are clipped to it; a NaN or infinite action raises ``ValueError``.
+    outside the box are clipped to it. An action must be 4 real numbers (an array of shape ``(4,)``
+    of any int or float dtype, or a list of 4 numbers): another shape, a NaN or infinite entry
+    raise ``ValueError``; bools, complex numbers, strings or other objects ``TypeError``.
 
     ## Reward
 
@@ -77,10 +254,30 @@ class VelocityVectorControlEnv(gym.Env):
     steps left to ``T_max`` made an early crash cheaper than a late timeout plus its bootstrap,
     and KL-PPO learnt to crash: 25 % -> 4 % NMR success in 0.5M steps on the hard space.)
 
-    ``compute_reward(achieved_goal, desired_goal, info)`` recomputes the Markovian reward from one
-    state (what SB3's ``HerReplayBuffer`` needs; the failure penalty is read from
-    ``info["failure_penalty"]``). A non-Markovian reward depends on the last ``n_r`` states and
-    cannot be relabelled from one state: ``compute_reward`` raises ``NotImplementedError`` then.
+    ``compute_reward(achieved_goal, desired_goal, info)`` recomputes the reward of a step for any
+    desired goal (what SB3's ``HerReplayBuffer`` needs to relabel; SB3's ``check_env`` checks it):
+    ``0 if <success for desired_goal> else -1``, plus the step's ``info["failure_penalty"]``.
+
+    - ``MR``: success is ``d(achieved_goal, desired_goal) < delta``.
+    - ``NMR``: success is ``d < delta`` at each of the last ``n_r`` steps. Every NMR step's info
+      carries what that needs: ``info["recent_achieved_goals"]``, the achieved goals of the last
+      ``n_r`` steps of the episode, oldest first, this step's last (``bytes`` of ``n_r x 3``
+      little-endian float64, unclipped; rows of NaN stand for steps before the episode started
+      and for a diverged step, and never count as under ``delta``).
+      :meth:`recent_achieved_goals` reads them as an array. ``compute_reward`` judges the desired
+      goal against these rows, not against ``achieved_goal`` (whose shape only sets the batch):
+      the rows are what the step judged, in full precision. ``bytes`` cost ~0.2 us a step, are
+      shared rather than copied by ``deepcopy`` and pickle in a fraction of a microsecond.
+      SB3's ``HerReplayBuffer`` passes the step infos only with ``copy_info_dict=True`` (else
+      empty dicts: the MR reward then lacks the failure penalty, the NMR reward raises).
+
+    For the episode's own goal this is the step's reward (up to the float32 rounding of the goal
+    in the observation, which matters only for a distance within ~1e-6 of ``delta``). For a
+    relabelled goal it is the reward the step would have paid for it, with two simplifications
+    that hindsight relabelling makes anyway: the episode's history is the one flown (an earlier
+    success for the new goal did not end it), and the failure penalty is the step's, added even
+    when the new goal is met on a failure step (``step`` checks success first, so for the
+    episode's own goal the two never meet).
 
     ## Starting State
 
@@ -94,18 +291,26 @@ class VelocityVectorControlEnv(gym.Env):
     state (``v > 400`` m/s, ``|p| > 300`` deg/s, or ``v < 30`` m/s); or when JSBSim returns a
     non-finite state (``sim_diverged``). Truncated after ``max_episode_steps`` (a timeout).
     ``info["termination_reason"]`` says which (``None`` while running) and ``info["distance"]``
-    holds ``d`` at every step.
+    holds ``d`` at every step. ``step`` raises ``RuntimeError`` before the first ``reset``, after
+    the episode ended (call ``reset``) and after ``close`` (``reset`` too, then).
 
     ## Arguments
 
-    - ``goal_space``: ``"easy"``, ``"medium"``, ``"hard"``, a :class:`GoalSpace` or ``(low, high)``.
+    - ``goal_space``: ``"easy"``, ``"medium"``, ``"hard"``, a :class:`GoalSpace`, a ``(low, high)``
+      pair of 3 numbers each or a ``{"low", "high"[, "name"]}`` dict.
     - ``reward_type``: ``"MR"`` or ``"NMR"``.
-    - ``delta``: success tolerance on ``d`` (0.058 ~ 10 m/s plus 3 deg), > 0.
-    - ``n_r``: steps the NMR looks back on (10), >= 1.
-    - ``max_episode_steps``: the episode cap ``T_max`` (400).
-    - ``gamma``: discount used for the failure penalty (0.995).
-    - ``distance``: :class:`DistanceParams` (w_v, w_d, sigma_v, sigma_d).
-    - ``simulator``: anything with the :class:`gcpo.envs.sim.Simulator` protocol (default: JSBSim F-16).
+    - ``delta``: success tolerance on ``d`` (0.058 ~ 10 m/s plus 3 deg), a finite number > 0.
+    - ``n_r``: steps the NMR looks back on (10), an integer >= 1 and, for NMR, <= ``max_episode_steps``
+      (success would be impossible otherwise); ignored by MR.
+    - ``max_episode_steps``: the episode cap ``T_max`` (400), an integer >= 1.
+    - ``gamma``: discount used for the failure penalty (0.995), in (0, 1).
+    - ``distance``: :class:`DistanceParams` (w_v, w_d >= 0, not both 0; sigma_v, sigma_d > 0; all finite).
+    - ``simulator``: anything with the :class:`gcpo.envs.sim.Simulator` protocol (``reset()``,
+      ``step(action)``, ``trim_action``; default: JSBSim F-16).
+
+    Integers are ``int`` or numpy integers (not bools, not floats); numbers are ints or floats.
+    A wrong type raises ``TypeError``, a value out of range ``ValueError``, each naming the
+    argument, its value and what is allowed.
     """
 
     metadata = {"render_modes": []}
@@ -130,17 +335,23 @@ class VelocityVectorControlEnv(gym.Env):
         simulator: Simulator | None = None,
     ) -> None:
         super().__init__()
+        space = _check_goal_space(goal_space)
+        if not isinstance(reward_type, str):
+            raise TypeError(f"reward_type={_short(reward_type)} is not a string; allowed: {list(REWARD_TYPES)}")
         if reward_type not in REWARD_TYPES:
             raise ValueError(f"reward_type={reward_type!r} is unknown; allowed: {list(REWARD_TYPES)}")
-        if not (isinstance(delta, (int, float)) and np.isfinite(delta) and delta > 0):
-            raise ValueError(f"delta={delta!r} must be a finite number > 0")
-        if not (isinstance(n_r, (int, np.integer)) and not isinstance(n_r, bool) and n_r >= 1):
-            raise ValueError(f"n_r={n_r!r} must be an integer >= 1")
-        if not (isinstance(max_episode_steps, (int, np.integer)) and max_episode_steps >= 1):
-            raise ValueError(f"max_episode_steps={max_episode_steps!r} must be an integer >= 1")
-        if not (0.0 < gamma < 1.0):
-            raise ValueError(f"gamma={gamma!r} must lie in (0, 1)")
-        self.goal_space = get_goal_space(goal_space)
+        _check_number("delta", delta, "a finite number > 0", lambda x: x > 0)
+        _check_integer("n_r", n_r, 1)
+        _check_integer("max_episode_steps", max_episode_steps, 1)
+        if reward_type == "NMR" and n_r > max_episode_steps:
+            raise ValueError(
+                f"n_r={n_r!r} exceeds max_episode_steps={max_episode_steps!r}: an NMR success needs n_r steps "
+                f"under delta, so no episode could succeed; allowed: 1 <= n_r <= max_episode_steps"
+            )
+        _check_number("gamma", gamma, "a number in (0, 1)", lambda x: 0.0 < x < 1.0)
+        _check_distance(distance)
+        _check_simulator(simulator)
+        self.goal_space = space
         self.reward_type: RewardType = reward_type
         self.delta = float(delta)
         self.n_r = int(n_r) if reward_type == "NMR" else 1
@@ -149,6 +360,7 @@ class VelocityVectorControlEnv(gym.Env):
         self.distance_params = distance
         self.sim: Simulator = simulator if simulator is not None else JSBSimF16()
         self._goal_source: GoalSource | None = None
+        self._nmr = reward_type == "NMR"
 
         glow = np.asarray(self.goal_space.low, dtype=np.float32)
         ghigh = np.asarray(self.goal_space.high, dtype=np.float32)
@@ -171,7 +383,10 @@ class VelocityVectorControlEnv(gym.Env):
         self._state = np.zeros(8, dtype=np.float64)
         self._steps = 0
         self._under = 0
-        self._done = True
+        self._recent = _NAN3 * self.n_r
+        self._done = True  # no episode running: before the first reset, after its end, after close
+        self._was_reset = False
+        self._closed = False
 
     # ------------------------------------------------------------------ API
     @property
@@ -190,45 +405,69 @@ class VelocityVectorControlEnv(gym.Env):
         ``source`` returns a goal inside the goal space, or None for a uniform goal. This is how a
         curriculum sets behavioural goals inside a vectorised env that resets itself.
         """
+        if source is not None and not callable(source):
+            raise TypeError(f"source={_short(source)} is not callable; allowed: None or a function rng -> goal | None")
         self._goal_source = source
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if self._closed:
+            raise RuntimeError("reset() called on a closed env; make a new env")
+        if seed is not None:
+            if not _is_int(seed):
+                raise TypeError(f"seed={_short(seed)} is not an integer; allowed: None or an integer >= 0")
+            if seed < 0:
+                raise ValueError(f"seed={seed!r} is negative; allowed: None or an integer >= 0")
+            seed = int(seed)
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(f"options={_short(options)} is not a dict; allowed: None or {{'goal': (v, mu, chi)}}")
         super().reset(seed=seed)
         options = options or {}
         unknown = set(options) - {"goal"}
         if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: ['goal']")
+            raise ValueError(
+                f"options={_short(options)} has unknown reset options {sorted(map(str, unknown))}; allowed: ['goal']"
+            )
         goal = options.get("goal")
+        name = "options['goal']"
         if goal is None and self._goal_source is not None:
             goal = self._goal_source(self.np_random)
+            name = "the goal from the goal source"
         if goal is None:
             goal = self.goal_space.sample(self.np_random)
-        goal = np.asarray(goal, dtype=np.float64).reshape(-1)
-        if goal.shape != (3,) or not np.all(np.isfinite(goal)):
-            raise ValueError(f"goal must be 3 finite numbers (v, mu, chi), got {goal.tolist()}")
-        if not self.goal_space.contains(goal):
-            raise ValueError(
-                f"goal {goal.tolist()} lies outside the {self.goal_space.name} goal space "
-                f"low={list(self.goal_space.low)}, high={list(self.goal_space.high)}"
-            )
+            name = "the sampled goal"
+        goal = self._check_goal(goal, name)
         self._goal = goal
         self._goal_list = goal.tolist()
         self._goal32 = goal.astype(np.float32)
         self._state = self.sim.reset()
         self._steps = 0
         self._under = 0
+        self._recent = _NAN3 * self.n_r
         self._done = False
+        self._was_reset = True
         d = self._distance(*self._state[3:6].tolist())
         return self._obs(), {"distance": d, "goal": self._goal.copy()}
 
     def step(self, action):
         if self._done:
-            raise RuntimeError("step() called on a finished episode; call reset() first")
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (4,):
-            raise ValueError(f"action must have 4 entries (aileron, elevator, rudder, throttle), got shape {a.shape}")
+            self._refuse_step()
+        # the fast path: SB3's float32 (4,) arrays, float64 arrays, lists of 4 floats
+        if type(action) is np.ndarray:
+            a = action
+        elif type(action) is list and len(action) == 4 and _BOOL_TYPES.isdisjoint(map(type, action)):
+            try:
+                a = np.asarray(action)  # other objects inside are caught below
+            except (ValueError, TypeError):  # ragged
+                a = self._check_action(action)
+        else:
+            a = self._check_action(action)
+        if a.shape != _SHAPE4 or (a.dtype is not _F32 and a.dtype is not _F64):
+            a = self._check_action(action)
         if not np.isfinite(a).all():
-            raise ValueError(f"action {a.tolist()} contains NaN or infinite values")
+            raise ValueError(
+                f"action={_short(action)} contains NaN or infinite values; allowed: finite numbers "
+                f"(values outside [{ACTION_LOW.tolist()}, {ACTION_HIGH.tolist()}] are clipped)"
+            )
         a = np.minimum(np.maximum(a, _ACT_LOW64), _ACT_HIGH64)
         state = self.sim.step(a)
         self._steps += 1
@@ -266,27 +505,144 @@ class VelocityVectorControlEnv(gym.Env):
             "steps_under_delta": self._under,
             "failure_penalty": penalty,
         }
+        if self._nmr:  # what compute_reward needs to judge any goal (immutable bytes: shared, never copied)
+            info[RECENT_GOALS_KEY] = self._recent = self._recent[24:] + (
+                _NAN3 if reason == "sim_diverged" else _PACK3(v, mu, chi)
+            )
         return self._obs(), float(reward), terminated, truncated, info
 
-    def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray | float:
-        """The Markovian reward of eq. 4 for (batches of) achieved and desired goals.
+    def close(self) -> None:
+        """End the env: later ``step`` and ``reset`` calls raise ``RuntimeError``. Idempotent."""
+        self._closed = True
+        self._done = True
+        super().close()
 
-        ``info`` is a dict or a sequence of dicts (as SB3's ``HerReplayBuffer`` passes them); its
-        ``failure_penalty`` is added, so this equals ``step``'s reward for the MR env exactly.
+    def recent_achieved_goals(self, info: Mapping[str, Any]) -> np.ndarray:
+        """The achieved goals ``(n_r, 3)`` of the last ``n_r`` steps (oldest first) that an NMR step's
+        ``info`` carries; NaN rows for steps before the episode started or a diverged step."""
+        return self._recent_rows(info, "info").reshape(self.n_r, 3)
+
+    def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray | float:
+        """The reward of eq. 4 (MR) or eq. 5 (NMR) for (batches of) goals, plus the failure penalty.
+
+        ``achieved_goal`` and ``desired_goal`` have shape ``(..., 3)`` (broadcast against each
+        other); ``info`` is one step's info dict (applied to the whole batch) or a sequence or
+        array of them, one per element of the batch (as SB3's ``HerReplayBuffer`` passes them).
+        Returns a float for a single pair, else a float64 array of the batch's shape. The MR
+        reward judges ``achieved_goal``; the NMR reward judges the achieved goals of the last
+        ``n_r`` steps in ``info["recent_achieved_goals"]`` (see the class doc), so it equals the
+        step's reward for the episode's goal and relabels exactly for any other goal.
         """
-        if self.reward_type != "MR":
-            raise NotImplementedError(
-                "the non-Markovian reward depends on the last n_r states and cannot be recomputed "
-                "from one (achieved_goal, desired_goal) pair; hindsight relabelling needs reward_type='MR'"
+        ag = _real_array(achieved_goal, "achieved_goal", "an array of shape (..., 3) of numbers (v, mu, chi)")
+        dg = _real_array(desired_goal, "desired_goal", "an array of shape (..., 3) of numbers (v, mu, chi)")
+        for name, g, raw in (("achieved_goal", ag, achieved_goal), ("desired_goal", dg, desired_goal)):
+            if g.ndim == 0 or g.shape[-1] != 3:
+                raise ValueError(f"{name}={_short(raw)} has shape {g.shape}; allowed: (..., 3) (v, mu, chi)")
+            if not np.isfinite(g).all():
+                raise ValueError(f"{name}={_short(raw)} contains NaN or infinite values; allowed: finite numbers")
+        try:
+            batch = np.broadcast_shapes(ag.shape[:-1], dg.shape[:-1])
+        except ValueError:
+            raise ValueError(
+                f"achieved_goal of shape {ag.shape} and desired_goal of shape {dg.shape} do not broadcast; "
+                "allowed: shapes (..., 3) that broadcast against each other"
+            ) from None
+        if isinstance(info, Mapping):
+            infos = None
+        elif isinstance(info, (list, tuple, np.ndarray)):
+            infos = np.asarray(info, dtype=object).ravel().tolist() if not isinstance(info, list) else info
+            size = math.prod(batch)
+            bad = next((i for i in infos if type(i) is not dict and not isinstance(i, Mapping)), _NONE)
+            if bad is not _NONE:
+                raise TypeError(f"info holds a {type(bad).__name__} ({_short(bad)}); allowed: step info dicts")
+            if len(infos) != size:
+                raise ValueError(
+                    f"info holds {len(infos)} step infos for a batch of {size} goals (shape {batch}); allowed: one "
+                    "info dict for the whole batch, or one per goal (the failure penalties would be misassigned)"
+                )
+        elif info is None and not self._nmr:
+            infos = None
+            info = {}
+        else:
+            raise TypeError(
+                f"info={_short(info)} is a {type(info).__name__}; allowed: a step info dict or a sequence of them"
+                + ("" if self._nmr else " (or None: no failure penalty)")
             )
-        d = goal_distance(achieved_goal, desired_goal, self.distance_params)
-        r = np.where(d < self.delta, 0.0, -1.0)
-        if isinstance(info, dict):
-            r = r + float(info.get("failure_penalty", 0.0))
-        elif info is not None:
-            pen = np.array([float(i.get("failure_penalty", 0.0)) if isinstance(i, dict) else 0.0 for i in np.ravel(info)])
-            r = r + pen.reshape(r.shape) if pen.size == r.size else r
+        if infos is None:
+            pen: float | np.ndarray = _penalty(info)
+        else:
+            pens = [i.get("failure_penalty", 0.0) for i in infos]
+            if not all(type(p) is float for p in pens):  # the env's own are floats: check the others
+                pens = [_penalty(i) for i in infos]
+            pen = np.array(pens, dtype=np.float64).reshape(batch)
+        if not self._nmr:
+            d = goal_distance(ag, dg, self.distance_params)
+            success = d < self.delta
+        else:
+            if infos is None:
+                rows = self._recent_rows(info, "info").reshape(self.n_r, 3)
+            else:
+                blobs = [i.get(RECENT_GOALS_KEY) for i in infos]
+                size = 24 * self.n_r
+                if not all(type(b) is bytes and len(b) == size for b in blobs):
+                    blobs = [self._recent_bytes(i, f"info[{k}]") for k, i in enumerate(infos)]  # raises
+                blob = b"".join(blobs)
+                rows = np.frombuffer(blob, dtype="<f8").reshape(batch + (self.n_r, 3))
+            d = goal_distance(rows, dg[..., None, :], self.distance_params)  # (..., n_r); NaN rows fail
+            success = np.all(d < self.delta, axis=-1)
+            success = np.broadcast_to(success, batch)
+        r = np.where(success, 0.0, -1.0) + pen
         return float(r) if np.ndim(r) == 0 else r.astype(np.float64)
+
+    # ------------------------------------------------------------------ checks
+    def _refuse_step(self) -> None:
+        if self._closed:
+            raise RuntimeError("step() called on a closed env; make a new env")
+        if not self._was_reset:
+            raise RuntimeError("step() called before reset(); call reset() first")
+        raise RuntimeError("step() called on a finished episode; call reset() first")
+
+    def _check_action(self, action: Any) -> np.ndarray:
+        """The slow path of ``step``'s action check: any other dtype or shape (raises, or a float64 array)."""
+        allowed = "4 real numbers (aileron, elevator, rudder, throttle), an array of shape (4,) or a list"
+        a = _real_array(action, "action", allowed)
+        if a.shape != _SHAPE4:
+            raise ValueError(f"action={_short(action)} has shape {a.shape}; allowed: {allowed}")
+        return a
+
+    def _check_goal(self, goal: Any, name: str) -> np.ndarray:
+        allowed = f"3 finite numbers (v [m/s], mu [deg], chi [deg]) inside the {self.goal_space.name} goal space"
+        g = _real_array(goal, name, allowed)
+        if g.shape != (3,):
+            raise ValueError(f"{name}={_short(goal)} has shape {g.shape}; allowed: {allowed} (shape (3,))")
+        if not np.isfinite(g).all():
+            raise ValueError(f"{name}={_short(goal)} contains NaN or infinite values; allowed: {allowed}")
+        if not self.goal_space.contains(g):
+            raise ValueError(
+                f"{name}={_short(goal)}: goal {g.tolist()} lies outside the {self.goal_space.name} goal space; "
+                f"allowed: low={list(self.goal_space.low)} <= goal <= high={list(self.goal_space.high)}"
+            )
+        return np.array(g, dtype=np.float64)  # a copy: the caller's array may change later
+
+    def _recent_bytes(self, info: Mapping[str, Any], name: str) -> bytes:
+        rows = info.get(RECENT_GOALS_KEY)
+        if type(rows) is not bytes or len(rows) != 24 * self.n_r:
+            if rows is None:
+                raise ValueError(
+                    f"{name} has no {RECENT_GOALS_KEY!r} (keys {sorted(map(str, info))}): the NMR reward needs the "
+                    "achieved goals of the last n_r steps; allowed: the info of a step of this env (SB3's "
+                    "HerReplayBuffer passes the step infos only with copy_info_dict=True)"
+                )
+            raise ValueError(
+                f"{name}[{RECENT_GOALS_KEY!r}]={_short(rows)} is not {self.n_r} x 3 float64 bytes "
+                f"({24 * self.n_r} bytes); allowed: the info of a step of an NMR env with n_r={self.n_r}"
+            )
+        return rows
+
+    def _recent_rows(self, info: Any, name: str) -> np.ndarray:
+        if not isinstance(info, Mapping):
+            raise TypeError(f"{name}={_short(info)} is a {type(info).__name__}; allowed: a step info dict")
+        return np.frombuffer(self._recent_bytes(info, name), dtype="<f8")
 
     # ------------------------------------------------------------------ helpers
     def _distance(self, v: float, mu: float, chi: float) -> float:

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import torch as th
@@ -29,6 +29,7 @@ from stable_baselines3.common.policies import BasePolicy
 
 from gcpo.envs.encoding import encode_observation
 from gcpo.envs.vvc_env import VelocityVectorControlEnv
+from gcpo.quality import control_smoothness  # noqa: F401  (re-exported: I_s of demos and policies alike)
 from gcpo.rl.policies import deterministic_actor
 
 
@@ -106,6 +107,25 @@ def _as_policy(policy_or_model: BasePolicy | BaseAlgorithm) -> BasePolicy:
     if isinstance(policy_or_model, BasePolicy):
         return policy_or_model
     raise TypeError(f"expected an SB3 policy or model, got {type(policy_or_model).__name__}")
+
+
+FORWARD_BLOCK = 16
+"""rows per policy forward in :func:`blockwise`"""
+
+
+def blockwise(fn: Callable[[th.Tensor], th.Tensor], x: th.Tensor, block: int = FORWARD_BLOCK) -> th.Tensor:
+    """``fn(x)`` computed on blocks of exactly ``block`` rows (the last one padded with zeros), so
+    that each row's result does not depend on how many rows were batched with it: the CPU's
+    matrix kernels round differently for different batch sizes, and a forward of 7 rows differs
+    in the last bits from the same rows among 16. With blocks of a fixed size the evaluation's
+    number of envs is a pure speed knob (tests/rl/test_evaluation.py checks it)."""
+    n = x.shape[0]
+    pad = (-n) % block
+    if pad:
+        x = th.cat([x, x.new_zeros((pad, *x.shape[1:]))])
+    if x.shape[0] == block:
+        return fn(x)[:n]
+    return th.cat([fn(x[i : i + block]) for i in range(0, x.shape[0], block)])[:n]
 
 
 class GoalEvaluator:
@@ -200,9 +220,9 @@ class GoalEvaluator:
                     feats = th.as_tensor(encode_observation(batch), device=policy.device)
                     with th.no_grad():
                         if actor is not None:  # the mean, without building the distribution
-                            act_t = actor(feats)
+                            act_t = blockwise(actor, feats)
                         elif deterministic:
-                            act_t = policy.get_distribution(feats).get_actions(deterministic=True)
+                            act_t = blockwise(lambda f: policy.get_distribution(f).get_actions(deterministic=True), feats)
                         else:  # the per-step marginal Gaussian, sampled from a private generator
                             normal = policy.get_distribution(feats).distribution
                             noise = th.randn(normal.mean.shape, generator=gen, device=policy.device)
@@ -300,45 +320,6 @@ def evaluate_policy_on_goals(
     return evaluator.evaluate(
         policy_or_model, goals, deterministic=deterministic, record_actions=record_actions, seed=seed
     )
-
-
-def control_smoothness(actions: np.ndarray, fs: float = 10.0) -> float:
-    """Control smoothness ``I_s`` of one trajectory after Mysore et al. (ICRA 2021); lower is smoother.
-
-    For each action channel ``x`` of length ``T`` (``actions`` is ``(T, k)``, or ``(T,)``):
-    ``X = rfft(x)`` on ``n = T // 2 + 1`` bins at ``f_i = i * fs / T`` (``numpy.fft.rfftfreq``);
-    one-sided amplitudes normalised by length, ``M_i = 2 |X_i| / T`` (``|X_i| / T`` at the DC
-    bin and, for even ``T``, the Nyquist bin), so a sine of amplitude ``A`` on a bin has
-    ``M = A``; then
-
-        I_s = 2 / (n * fs) * sum_i M_i * f_i
-
-    i.e. the mean over bins of ``M_i * f_i / (fs / 2)``, as in the CAPS code. The result is the
-    mean over channels. A constant signal gives exactly 0; the DC component never counts
-    (``f_0 = 0``; the mean is removed before the FFT). Fewer than 2 samples give 0.
-    """
-    a = np.asarray(actions, dtype=np.float64)
-    if a.ndim == 1:
-        a = a[:, None]
-    if a.ndim != 2:
-        raise ValueError(f"actions must have shape (T, k), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError("actions must be finite")
-    if not (np.isfinite(fs) and fs > 0):
-        raise ValueError(f"fs must be > 0, got {fs!r}")
-    t = a.shape[0]
-    if t < 2:
-        return 0.0
-    # the mean only feeds the DC bin, which has f_0 = 0: removing it changes nothing but rounding
-    spec = np.abs(np.fft.rfft(a - a.mean(axis=0), axis=0)) / t
-    spec[1:] *= 2.0
-    if t % 2 == 0:
-        spec[-1] /= 2.0
-    freqs = np.fft.rfftfreq(t, d=1.0 / fs)
-    n = len(freqs)
-    per_channel = 2.0 / (n * fs) * np.sum(spec * freqs[:, None], axis=0)
-    per_channel[np.ptp(a, axis=0) == 0] = 0.0  # a constant channel: exactly 0, not FFT round-off
-    return float(np.mean(per_channel))
 
 
 def _mean_std(x: Sequence[float] | np.ndarray) -> tuple[float | None, float | None]:

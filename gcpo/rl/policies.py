@@ -7,6 +7,7 @@ BC (:mod:`gcpo.rl.bc`) and PPO (:mod:`gcpo.rl.kl_ppo`) build the *same* SB3
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -19,6 +20,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from gcpo.envs.encoding import PolicyObservation
 from gcpo.envs.vvc_env import VelocityVectorControlEnv
+from gcpo.files import InputError, MissingInputError, one_line
 
 GoalSource = Callable[[np.random.Generator], "np.ndarray | None"]
 
@@ -201,14 +203,95 @@ def make_vec_env(
     return venv
 
 
-def load_policy(path: str | Path, device: str = "cpu") -> ActorCriticPolicy:
-    """Load an ``ActorCriticPolicy`` saved by ``policy.save(path)``.
+def _not_a_policy(path: Path, why: str) -> InputError:
+    return InputError(f"{path} is not a policy saved by gcpo ({why})")
 
-    SB3 2.2's ``BasePolicy.load`` calls ``torch.load`` with torch's default ``weights_only=True``
-    (torch >= 2.6), which refuses the gymnasium spaces it saved; these are our own files, so they
-    are loaded with ``weights_only=False``.
+
+def read_policy_file(path: str | Path, device: str = "cpu") -> Any:
+    """What ``torch.load`` reads from a policy file (any object), or :class:`InputError` naming
+    ``path`` when it is missing or not a torch file.
+
+    Loaded with ``weights_only=False``: SB3 2.2's ``BasePolicy.load`` relies on torch's default,
+    which is ``weights_only=True`` since torch 2.6 and refuses the gymnasium spaces SB3 saved;
+    these are our own files.
     """
-    saved = th.load(str(path), map_location=device, weights_only=False)
-    policy = ActorCriticPolicy(**saved["data"])
-    policy.load_state_dict(saved["state_dict"], strict=True)
+    p = Path(path)
+    if not p.exists():
+        raise MissingInputError(f"policy file {p} does not exist")
+    if not p.is_file():
+        raise _not_a_policy(p, "it is a folder, not a file")
+    try:
+        return th.load(str(p), map_location=device, weights_only=False)
+    except Exception as e:  # random bytes, a truncated archive, a pickle of a missing class...
+        raise _not_a_policy(p, f"not a readable torch file: {type(e).__name__}: {one_line(e)}") from None
+
+
+def policy_from_saved(saved: Any, path: str | Path, device: str = "cpu") -> ActorCriticPolicy:
+    """The ``ActorCriticPolicy`` a ``policy.save`` dict ``{"data": kwargs, "state_dict": ...}``
+    describes (strict ``load_state_dict``), or :class:`InputError` naming ``path``."""
+    p = Path(path)
+    is_dict = isinstance(saved, dict)
+    if not (is_dict and isinstance(saved.get("data"), dict) and isinstance(saved.get("state_dict"), Mapping)):
+        what = f"a dict with keys {sorted(map(str, saved))[:8]}" if is_dict else f"a {type(saved).__name__}"
+        raise _not_a_policy(p, f"it holds {what}, not the {{'data', 'state_dict'}} dict policy.save writes")
+    try:
+        policy = ActorCriticPolicy(**saved["data"])
+    except Exception as e:
+        why = f"its data do not build an ActorCriticPolicy: {type(e).__name__}: {one_line(e)}"
+        raise _not_a_policy(p, why) from None
+    try:
+        policy.load_state_dict(saved["state_dict"], strict=True)
+    except Exception as e:
+        raise _not_a_policy(p, f"its state_dict does not fit the policy: {one_line(e)}") from None
     return policy.to(device)
+
+
+def load_policy(path: str | Path, device: str = "cpu") -> ActorCriticPolicy:
+    """Load an ``ActorCriticPolicy`` saved by ``policy.save(path)`` (what gcpo writes).
+
+    A missing file, a file torch cannot read, and a torch file that is not such a policy each
+    raise :class:`gcpo.files.InputError` naming ``path`` (:func:`read_policy_file`,
+    :func:`policy_from_saved`); a valid file loads as before: ``ActorCriticPolicy(**saved["data"])``
+    with a strict ``load_state_dict``, on ``device``.
+    """
+    return policy_from_saved(read_policy_file(path, device), path, device)
+
+
+SB3_ZIP_ENTRIES: tuple[str, ...] = ("data", "policy.pth")
+"""the entries every SB3 algorithm zip (``model.save``) holds"""
+
+
+def check_sb3_zip(path: str | Path) -> Path:
+    """``path`` as a ``Path`` if it is an SB3 model zip (exists, is a zip, holds
+    :data:`SB3_ZIP_ENTRIES`); else :class:`InputError` naming it. Reads only the zip directory."""
+    p = Path(path)
+    if not p.exists():
+        raise MissingInputError(f"SB3 model {p} does not exist")
+    if not p.is_file() or not zipfile.is_zipfile(p):
+        raise InputError(f"{p} is not an SB3 model zip (not a zip archive, or a truncated one)")
+    try:
+        with zipfile.ZipFile(p) as zf:
+            names = set(zf.namelist())
+    except (zipfile.BadZipFile, OSError) as e:
+        raise InputError(f"{p} is not an SB3 model zip ({one_line(e)})") from None
+    missing = [n for n in SB3_ZIP_ENTRIES if n not in names]
+    if missing:
+        raise InputError(f"{p} is not an SB3 model zip (it lacks the entries {', '.join(missing)})")
+    return p
+
+
+def load_sb3_model(cls: Any, path: str | Path, **kwargs: Any) -> Any:
+    """``cls.load(path, **kwargs)`` (e.g. ``KLRegularizedPPO``, ``SAC``) after
+    :func:`check_sb3_zip`; any failure of the load becomes an :class:`InputError` naming ``path``
+    (the original exception is chained as its ``__cause__``). ``path`` is passed on unchanged, so
+    a valid zip loads exactly as ``cls.load`` would load it."""
+    check_sb3_zip(path)
+    try:
+        return cls.load(path, **kwargs)
+    except InputError:
+        raise
+    except Exception as e:
+        name = getattr(cls, "__name__", str(cls))
+        why = f"{type(e).__name__}: {one_line(e)}"
+        raise InputError(f"{Path(path)} is an SB3 model zip that {name} cannot load: {why}") from e
+

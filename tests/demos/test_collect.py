@@ -149,6 +149,7 @@ def _params(tmp_path: Path, **override) -> Path:
         "seed": 0,
         "demonstrator": "classic",
         "goal_space": "easy",
+        "reward_type": "NMR",
         "max_episode_steps": 400,
         "grid": {"v": [180, 220, 40], "mu": [-10, 10, 10], "chi": [10, 20, 10]},
         "mirror": True,
@@ -161,7 +162,8 @@ def _params(tmp_path: Path, **override) -> Path:
         else:
             section[k] = v
     p = tmp_path / "params.yaml"
-    p.write_text(yaml.safe_dump({"collect_demos": section}))
+    env = {"goal_space": "easy", "reward_type": "NMR", "delta": 0.058, "n_r": 10, "max_episode_steps": 400, "gamma": 0.995}
+    p.write_text(yaml.safe_dump({"env": env, "collect_demos": section}))
     return p
 
 
@@ -213,6 +215,7 @@ BAD = [
     ({"grid.chi": [-20, 20, -5]}, "collect_demos.grid.chi", "step -5"),
     ({"grid.v": [220, 180, 20]}, "collect_demos.grid.v", "min 220"),
     ({"grid.v": [100, 250, 50]}, "collect_demos.grid.v", "[100.0, 250.0, 50.0]"),
+    ({"grid.v": [180, 220, 30]}, "collect_demos.grid.v", "not a whole number of steps"),
     ({"grid.chi": [-30, 60, 30]}, "collect_demos.grid.chi", "easy goal space"),
     ({"demonstrator": "fancy"}, "collect_demos.demonstrator", "'fancy'"),
     ({"chunk_size": 0}, "collect_demos.chunk_size", "0"),

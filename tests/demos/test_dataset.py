@@ -34,9 +34,8 @@ def test_control_smoothness_constant_is_zero_and_sinusoid_matches_formula():
     assert control_smoothness(np.full((50, 4), 0.3)) == pytest.approx(0.0, abs=1e-12)
     t, fs, f0 = 200, 10.0, 1.0
     x = np.sin(2 * np.pi * f0 * np.arange(t) / fs)
-    n = t // 2
-    k = int(f0 * t / fs)  # the bin holding the sinusoid, amplitude 1
-    expected = 2.0 / (n * fs) * 1.0 * np.linspace(0, fs / 2, n)[k]
+    n = t // 2 + 1  # rfft bins; the sinusoid (amplitude 1) sits on bin f0 * t / fs, at f0 (gcpo.quality)
+    expected = 2.0 / (n * fs) * 1.0 * f0
     assert control_smoothness(x, fs) == pytest.approx(expected, rel=1e-6)
     # faster changes score higher; channels are averaged
     fast = np.sin(2 * np.pi * 3.0 * np.arange(t) / fs)

@@ -173,7 +173,7 @@ def test_nmr_needs_n_r_consecutive_steps_under_delta():
 
 
 def test_timeout_is_truncation():
-    out = _run("NMR", [FAR] * 5, max_episode_steps=5)
+    out = _run("NMR", [FAR] * 5, max_episode_steps=5, n_r=3)  # n_r <= max_episode_steps
     assert out[-1][2] and not out[-1][1] and out[-1][3]["termination_reason"] == "timeout"
 
 
@@ -224,9 +224,10 @@ def test_compute_reward_equals_step_reward_for_mr():
     assert term and r == 0.0 and env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == 0.0
 
 
-def test_compute_reward_refuses_nmr():
+def test_compute_reward_nmr_needs_the_step_info():
+    # the NMR reward is judged on the achieved goals of the last n_r steps, which a step's info carries
     env = VelocityVectorControlEnv("easy", "NMR")
-    with pytest.raises(NotImplementedError, match="non-Markovian"):
+    with pytest.raises(ValueError, match="recent_achieved_goals"):
         env.compute_reward(np.zeros(3), np.zeros(3), {})
 
 
