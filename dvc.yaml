@@ -18,18 +18,15 @@ stages:
       - gcpo/__init__.py
       - gcpo/codedeps.py
       - gcpo/config.py
-      - gcpo/demos/__init__.py
-      - gcpo/demos/collect.py
-      - gcpo/demos/dataset.py
-      - gcpo/demos/mirror.py
-      - gcpo/demos/pid.py
-      - gcpo/demos/rollout.py
+      - gcpo/curriculum
+      - gcpo/demos
       - gcpo/determinism.py
       - gcpo/envs
+      - gcpo/figures.py
       - gcpo/files.py
-      - gcpo/plotting.py
+      - gcpo/pipeline/__init__.py
+      - gcpo/pipeline/collect.py
       - gcpo/quality.py
-      - gcpo/rl
       - gcpo/stage_cli.py
     params:               # not n_workers / chunk_size: speed only, the same bytes for any value
       - collect_demos.seed
@@ -63,7 +60,6 @@ stages:
       - data/demos/d0
       - stages/refine_demos.py
       - gcpo/__init__.py
-      - gcpo/baselines
       - gcpo/codedeps.py
       - gcpo/config.py
       - gcpo/curriculum
@@ -72,7 +68,14 @@ stages:
       - gcpo/envs
       - gcpo/figures.py
       - gcpo/files.py
-      - gcpo/pipeline.py
+      - gcpo/pipeline/__init__.py
+      - gcpo/pipeline/bc.py
+      - gcpo/pipeline/callbacks.py
+      - gcpo/pipeline/common.py
+      - gcpo/pipeline/models.py
+      - gcpo/pipeline/refine.py
+      - gcpo/pipeline/train.py
+      - gcpo/pipeline/warmup.py
       - gcpo/quality.py
       - gcpo/rl
       - gcpo/stage_cli.py
@@ -109,7 +112,6 @@ stages:
       - data/demos/refined
       - stages/pretrain_bc.py
       - gcpo/__init__.py
-      - gcpo/baselines
       - gcpo/config.py
       - gcpo/curriculum
       - gcpo/demos/__init__.py
@@ -120,7 +122,10 @@ stages:
       - gcpo/envs
       - gcpo/figures.py
       - gcpo/files.py
-      - gcpo/pipeline.py
+      - gcpo/pipeline/__init__.py
+      - gcpo/pipeline/bc.py
+      - gcpo/pipeline/common.py
+      - gcpo/pipeline/models.py
       - gcpo/quality.py
       - gcpo/rl
       - gcpo/stage_cli.py
@@ -147,17 +152,18 @@ stages:
       - models/bc
       - stages/warmup_value.py
       - gcpo/__init__.py
-      - gcpo/baselines
       - gcpo/config.py
       - gcpo/curriculum
       - gcpo/demos/__init__.py
-      - gcpo/demos/dataset.py
       - gcpo/demos/pid.py
       - gcpo/demos/rollout.py
       - gcpo/determinism.py
       - gcpo/envs
       - gcpo/files.py
-      - gcpo/pipeline.py
+      - gcpo/pipeline/__init__.py
+      - gcpo/pipeline/common.py
+      - gcpo/pipeline/models.py
+      - gcpo/pipeline/warmup.py
       - gcpo/quality.py
       - gcpo/rl
       - gcpo/stage_cli.py
@@ -189,7 +195,6 @@ stages:
         - data/demos/d0
         - stages/train_gcpo.py
         - gcpo/__init__.py
-        - gcpo/baselines
         - gcpo/config.py
         - gcpo/curriculum
         - gcpo/demos/__init__.py
@@ -200,7 +205,11 @@ stages:
         - gcpo/envs
         - gcpo/figures.py
         - gcpo/files.py
-        - gcpo/pipeline.py
+        - gcpo/pipeline/__init__.py
+        - gcpo/pipeline/callbacks.py
+        - gcpo/pipeline/common.py
+        - gcpo/pipeline/models.py
+        - gcpo/pipeline/train.py
         - gcpo/quality.py
         - gcpo/rl
         - gcpo/stage_cli.py
@@ -236,7 +245,6 @@ stages:
     deps:
       - stages/train_gcpo.py
       - gcpo/__init__.py
-      - gcpo/baselines
       - gcpo/config.py
       - gcpo/curriculum
       - gcpo/demos/__init__.py
@@ -247,7 +255,11 @@ stages:
       - gcpo/envs
       - gcpo/figures.py
       - gcpo/files.py
-      - gcpo/pipeline.py
+      - gcpo/pipeline/__init__.py
+      - gcpo/pipeline/callbacks.py
+      - gcpo/pipeline/common.py
+      - gcpo/pipeline/models.py
+      - gcpo/pipeline/train.py
       - gcpo/quality.py
       - gcpo/rl
       - gcpo/stage_cli.py
@@ -277,13 +289,16 @@ stages:
       - gcpo/config.py
       - gcpo/curriculum
       - gcpo/demos/__init__.py
-      - gcpo/demos/dataset.py
       - gcpo/demos/pid.py
       - gcpo/demos/rollout.py
       - gcpo/determinism.py
       - gcpo/envs
       - gcpo/files.py
-      - gcpo/pipeline.py
+      - gcpo/pipeline/__init__.py
+      - gcpo/pipeline/callbacks.py
+      - gcpo/pipeline/common.py
+      - gcpo/pipeline/models.py
+      - gcpo/pipeline/sac.py
       - gcpo/quality.py
       - gcpo/rl
       - gcpo/stage_cli.py
@@ -314,14 +329,15 @@ stages:
         - gcpo/config.py
         - gcpo/curriculum
         - gcpo/demos/__init__.py
-        - gcpo/demos/dataset.py
         - gcpo/demos/pid.py
         - gcpo/demos/rollout.py
         - gcpo/determinism.py
         - gcpo/envs
         - gcpo/figures.py
         - gcpo/files.py
-        - gcpo/pipeline.py
+        - gcpo/pipeline/__init__.py
+        - gcpo/pipeline/common.py
+        - gcpo/pipeline/evaluate.py
         - gcpo/quality.py
         - gcpo/rl
         - gcpo/stage_cli.py
@@ -351,20 +367,16 @@ stages:
       - metrics/evaluate/sac_her_mega.json
       - stages/report.py
       - gcpo/__init__.py
-      - gcpo/baselines
       - gcpo/config.py
       - gcpo/curriculum
       - gcpo/demos/__init__.py
-      - gcpo/demos/dataset.py
       - gcpo/demos/pid.py
-      - gcpo/demos/rollout.py
       - gcpo/determinism.py
       - gcpo/envs
       - gcpo/files.py
-      - gcpo/pipeline.py
-      - gcpo/quality.py
-      - gcpo/report.py
-      - gcpo/rl
+      - gcpo/pipeline/__init__.py
+      - gcpo/pipeline/common.py
+      - gcpo/pipeline/report.py
       - gcpo/stage_cli.py
     params:
       - pretrain_bc.demos

@@ -3,11 +3,12 @@
     python benchmarks/ablation_cost.py [--tiny] [--keep DIR]
 
 Copies the project into a temporary git repo (``--keep DIR`` to choose it and leave it), runs
-``dvc repro`` on ``params.yaml`` (``--tiny``: on the tests' tiny override,
-``tests/tiny_params.py``, a few minutes), commits, then changes ``train_gcpo.curriculum.n_eval_goals``
+``dvc repro`` on ``params.yaml`` (``--tiny``: on the tiny override ``gcpo.repo.TINY``, a few
+minutes), commits, then changes ``train_gcpo.curriculum.n_eval_goals``
 and ``train_gcpo.curriculum.kappa`` (the paper's Table 3 axes) and runs ``dvc repro`` again.
-Prints JSON: the wall time of each, their ratio, the stages each ran, and whether the re-run
-skipped every stage upstream of ``train_gcpo`` (it must).
+Prints JSON and writes ``benchmarks/results/ablation_cost.json`` (``record.py``): the wall time of
+each, their ratio, the stages each ran, and whether the re-run skipped every stage upstream of
+``train_gcpo`` (it must).
 """
 
 from __future__ import annotations
@@ -20,12 +21,10 @@ import tempfile
 import time
 from pathlib import Path
 
+import record
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from tests.pipeline_repo import ROOT, make_pipeline_repo, run_in, stages_ran  # noqa: E402
-from tests.tiny_params import tiny_params  # noqa: E402
+from gcpo.repo import PROJECT, make_pipeline_repo, run_in, stages_ran, tiny_params
 
 UPSTREAM = {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value"}
 
@@ -40,10 +39,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--tiny", action="store_true", help="use the tests' tiny params override")
     ap.add_argument("--keep", type=Path, default=None, help="build the repo here and keep it")
+    record.add_arguments(ap)
     a = ap.parse_args(argv)
 
     d = a.keep or Path(tempfile.mkdtemp(prefix="gcpo-ablation-"))
-    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    params = yaml.safe_load((PROJECT / "params.yaml").read_text())
     if a.tiny:
         params = tiny_params(params)
     env = make_pipeline_repo(d, params)
@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         "rerun_stages": re_stages,
         "rerun_skipped_upstream": not (set(re_stages) & UPSTREAM),
     }
-    print(json.dumps(result, indent=2))
+    record.save("ablation_cost", result, a)
     if a.keep is None:
         shutil.rmtree(d, ignore_errors=True)
     return 0 if result["rerun_skipped_upstream"] else 1

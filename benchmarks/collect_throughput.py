@@ -5,9 +5,10 @@
 Draws ``--n-goals`` goals (seeded) from the paper's grid (Table 4: v 100..300 step 10,
 mu -85..85 step 5, chi -170..170 step 5, 50,715 goals), flies them once in this process
 (:func:`gcpo.demos.rollout.rollout`) and once on every core (:func:`gcpo.demos.collect.collect`),
-checks both give the same episodes, and prints JSON: env steps/s of each, their ratio, the mean
-episode length and success rate of the sample, and the time the whole paper grid would take at
-each rate (``50,715 x mean length / steps/s``). ``*_cpu_per_wall`` is the CPU time used per
+checks both give the same episodes, and prints JSON (also written to
+``benchmarks/results/collect_throughput.json`` with the machine, ``record.py``): env steps/s of
+each, their ratio, the mean episode length and success rate of the sample, and the time the whole
+paper grid would take at each rate (``50,715 x mean length / steps/s``). ``*_cpu_per_wall`` is the CPU time used per
 wall-clock second (1.0 = one busy core): below ``n_workers`` in the parallel run, other
 processes were competing for the cores.
 """
@@ -15,17 +16,14 @@ processes were competing for the cores.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import numpy as np
+import record
 
-import numpy as np  # noqa: E402
-
-from gcpo.config import GridParams, make_grid  # noqa: E402
+from gcpo.config import GridParams, make_grid
 
 PAPER_GRID = GridParams(v=(100.0, 300.0, 10.0), mu=(-85.0, 85.0, 5.0), chi=(-170.0, 170.0, 5.0))
 """the paper's demonstration grid (Table 4)"""
@@ -39,11 +37,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-workers", type=int, default=0, help="workers of the parallel run (0 = every core)")
     p.add_argument("--chunk-size", type=int, default=8, help="goals per chunk of the parallel run")
     p.add_argument("--seed", type=int, default=0, help="seed of the goal sample and the episodes")
+    record.add_arguments(p)
     a = p.parse_args(argv)
     if a.n_goals < 1:
         p.error(f"--n-goals = {a.n_goals} must be >= 1")
 
-    from gcpo.demos.collect import LAST_STATS, collect
+    from gcpo.demos.collect import collect
     from gcpo.demos.rollout import make_controller, make_env, rollout
 
     grid = make_grid(PAPER_GRID)
@@ -61,8 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     steps = int(sum(e.length for e in single))
 
     t = time.perf_counter()
-    par = collect(goals, spec, env_kwargs=env_kwargs, seed=a.seed, n_workers=a.n_workers, chunk_size=a.chunk_size,
-                  resume_dir=None, progress=False)  # fmt: skip
+    par, stats = collect(goals, spec, env_kwargs=env_kwargs, seed=a.seed, n_workers=a.n_workers,
+                         chunk_size=a.chunk_size, resume_dir=None, progress=False)  # fmt: skip
     t_par = time.perf_counter() - t
     c2 = os.times()
     cpu_single = (c1.user + c1.system) - (c0.user + c0.system)
@@ -85,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         "single_process_s": t_single,
         "single_process_steps_per_s": rate1,
         "single_process_cpu_per_wall": cpu_single / t_single,
-        "n_workers": LAST_STATS.get("n_workers"),
+        "n_workers": stats.n_workers,
         "cpu_count": os.cpu_count(),
         "all_cores_s": t_par,
         "all_cores_steps_per_s": rate_n,
@@ -97,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         "paper_grid_projected_s_all_cores": n_paper * mean_len / rate_n,
         "paper_grid_projected_h_all_cores": n_paper * mean_len / rate_n / 3600.0,
     }
-    print(json.dumps(out, indent=2))
+    record.save("collect_throughput", out, a)
     return 0 if same else 1
 
 

@@ -1,6 +1,7 @@
 """Env throughput against the raw JSBSim ceiling, measured in the same run.
 
-Prints JSON: raw F-16 ``run()`` calls/s, the ceiling in agent steps/s (calls/s / substeps), the
+Prints JSON (also written to ``benchmarks/results/env_throughput.json`` with the machine,
+``record.py``): raw F-16 ``run()`` calls/s, the ceiling in agent steps/s (calls/s / substeps), the
 env's agent steps/s with random actions *including* resets, and their ratio.
 
     python benchmarks/env_throughput.py [--seconds 5]
@@ -9,10 +10,10 @@ env's agent steps/s with random actions *including* resets, and their ratio.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
+import record
 
 
 def raw_run_rate(seconds: float) -> float:
@@ -51,29 +52,27 @@ def env_rate(seconds: float, seed: int = 0) -> tuple[float, int]:
     return n / (time.perf_counter() - t0), episodes
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=5.0, help="seconds per measurement")
-    args = ap.parse_args()
+    record.add_arguments(ap)
+    args = ap.parse_args(argv)
     raw = raw_run_rate(args.seconds)
     ceiling = raw / 6.0
     env, episodes = env_rate(args.seconds)
     raw2 = raw_run_rate(args.seconds / 2)  # again, to see the drift of a shared machine
     ceiling = (raw + raw2) / 2 / 6.0
-    print(
-        json.dumps(
-            {
-                "raw_jsbsim_run_calls_per_s": round((raw + raw2) / 2, 1),
-                "ceiling_agent_steps_per_s": round(ceiling, 1),
-                "env_agent_steps_per_s": round(env, 1),
-                "env_episodes_reset": episodes,
-                "ratio_env_to_ceiling": round(env / ceiling, 3),
-                "reference_flycraft_steps_per_s": [700, 1050],
-            },
-            indent=2,
-        )
-    )
+    out = {
+        "raw_jsbsim_run_calls_per_s": round((raw + raw2) / 2, 1),
+        "ceiling_agent_steps_per_s": round(ceiling, 1),
+        "env_agent_steps_per_s": round(env, 1),
+        "env_episodes_reset": episodes,
+        "ratio_env_to_ceiling": round(env / ceiling, 3),
+        "reference_flycraft_steps_per_s": [700, 1050],
+    }
+    record.save("env_throughput", out, args)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

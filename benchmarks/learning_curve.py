@@ -4,19 +4,22 @@ Gaussian noise against gSDE).
 
     python benchmarks/learning_curve.py [--steps N] [--chunk 400000] [--goals 200] [--seeds 0,1]
                                         [--config NAME=KEY=VALUE[,KEY=VALUE...]]... [--models models]
+                                        [--dry-run]
 
 ``--config`` (repeatable) names a configuration and its overrides of the ``train_gcpo`` section
 of ``params.yaml``, keys relative to it, values in YAML (``--config lr1e-4=ppo.lr=0.0001``;
 ``--config base=`` for the file as it is); every configuration is validated like the stage's
 params. Needs ``models/warmup/seed_<s>/model.zip`` (``dvc repro warmup_value``). For every seed
 and configuration (all jobs in parallel, one per core) it builds the model exactly as the
-``train_gcpo`` stage does (``gcpo.pipeline.gcpo_model``), trains it in one ``learn`` call for
+``train_gcpo`` stage does (``gcpo.pipeline.train.gcpo_model``), trains it in one ``learn`` call for
 ``--steps`` (default: the configuration's ``ppo.total_steps``, so a learning-rate schedule runs
 as in the stage), and every ``--chunk`` steps and at the end evaluates the deterministic policy
 on the same ``--goals`` seeded goals of the desired space (seed 777, not the ``evaluate``
-stage's set). Prints one JSON object: per configuration
-and seed, the NMR success and the termination reasons at step 0 and after every chunk. Nothing
-under ``models/`` is written.
+stage's set). Prints one JSON object (also written to ``benchmarks/results/learning_curve.json``
+with the machine, ``record.py``): per configuration and seed, the NMR success and the termination
+reasons at step 0 and after every chunk. Nothing under ``models/`` is written. ``--dry-run``
+validates the configurations and prints each one's ``train_gcpo`` section as JSON, running
+nothing (no models needed).
 """
 
 from __future__ import annotations
@@ -29,8 +32,9 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import record
+
+PARAMS = record.REPO / "params.yaml"
 
 DEFAULT_CONFIGS = ("diagonal=ppo.use_sde=false", "gsde=ppo.use_sde=true")
 
@@ -55,7 +59,7 @@ def train_section(overrides: dict[str, object]):
     """The validated ``train_gcpo`` params with dotted-key ``overrides`` applied."""
     from gcpo.config import TrainParams, parse, read_params
 
-    raw = copy.deepcopy(read_params(ROOT / "params.yaml")["train_gcpo"])
+    raw = copy.deepcopy(read_params(PARAMS)["train_gcpo"])
     for key, value in overrides.items():
         node = raw
         *parents, leaf = key.split(".")
@@ -70,19 +74,20 @@ def run(
 ) -> dict:
     import torch
 
-    from gcpo import pipeline as pl
     from gcpo.config import EnvParams, EvaluateParams, load_section
+    from gcpo.pipeline.evaluate import evaluation_goals
+    from gcpo.pipeline.train import gcpo_model
     from gcpo.rl import evaluate_policy_on_goals, summarize
 
     torch.set_num_threads(1)
-    params = ROOT / "params.yaml"
+    params = PARAMS
     env = load_section(EnvParams, "env", params)
     tp = train_section(overrides)
     steps = tp.ppo.total_steps if steps is None else steps
     eval_p = replace(load_section(EvaluateParams, "evaluate", params), n_goals=n_goals, seed=777)
-    goals = pl.evaluation_goals(eval_p, env)
-    model, cb, _ = pl.gcpo_model(variant="gcpo", init_dir=str(Path(models) / "warmup" / f"seed_{replicate}"),
-                                 p=tp, env=env, replicate=replicate)
+    goals = evaluation_goals(eval_p, env)
+    model, cb, _ = gcpo_model(variant="gcpo", init_dir=str(Path(models) / "warmup" / f"seed_{replicate}"),
+                              p=tp, env=env, replicate=replicate)
     curve = []
 
     def evaluate() -> None:
@@ -121,19 +126,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", default="0,1")
     p.add_argument("--config", action="append", default=None,
                    help="NAME=KEY=VALUE[,KEY=VALUE...] overrides of train_gcpo (repeatable)")
-    p.add_argument("--models", default=str(ROOT / "models"), help="the pipeline's models folder")
+    p.add_argument("--models", default=str(record.REPO / "models"), help="the pipeline's models folder")
+    p.add_argument("--dry-run", action="store_true",
+                   help="print each configuration's validated train_gcpo section as JSON and stop")
+    record.add_arguments(p)
     a = p.parse_args(argv)
     if (a.steps is not None and a.steps < 1) or a.chunk < 1 or a.goals < 1:
         p.error("--steps, --chunk and --goals must be >= 1")
-    from gcpo.config import ParamsError
-    from gcpo.pipeline import run_replicates
+    from gcpo.config import ParamsError, to_dict
 
     try:
         configs = dict(parse_config(c) for c in (a.config or DEFAULT_CONFIGS))
-        for overrides in configs.values():
-            train_section(overrides)  # validate every configuration before anything runs
+        sections = {name: train_section(ov) for name, ov in configs.items()}  # all checked before anything runs
     except (ValueError, ParamsError) as e:
         p.error(str(e))
+    if a.dry_run:
+        print(json.dumps({name: to_dict(s) for name, s in sections.items()}, indent=2))
+        return 0
+    from gcpo.pipeline.common import run_replicates
     jobs = [dict(config=name, overrides=ov, replicate=int(r), steps=a.steps, chunk=a.chunk, n_goals=a.goals,
                  models=a.models) for r in a.seeds.split(",") for name, ov in configs.items()]
     results = run_replicates(run, jobs)
@@ -141,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in configs:
         finals = [r["curve"][-1]["success_nmr"] - r["curve"][0]["success_nmr"] for r in results if r["config"] == name]
         out[f"{name}_final_minus_start_points"] = [round(100 * x, 1) for x in finals]
-    print(json.dumps(out, indent=2))
+    record.save("learning_curve", out, a)
     return 0
 
 

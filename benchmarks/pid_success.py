@@ -4,7 +4,8 @@
 
 For each demonstrator and goal space of ``--cases`` (default: classic/easy, classic/hard,
 energy/hard) draws ``--n-goals`` goals uniformly from the goal space (seeded), flies each once
-with the goal pinned, on every core (:func:`gcpo.demos.collect.collect`), and prints JSON:
+with the goal pinned, on every core (:func:`gcpo.demos.collect.collect`), and prints JSON (also
+written to ``benchmarks/results/pid_success.json`` with the machine, ``record.py``):
 success rate (NMR), mean +- std length of the successes, termination reasons, and wall time.
 """
 
@@ -15,11 +16,9 @@ import json
 import sys
 import time
 from collections import Counter
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import numpy as np  # noqa: E402
+import numpy as np
+import record
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -29,6 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-workers", type=int, default=0)
     p.add_argument("--cases", default="classic:easy,classic:hard,energy:hard")
+    record.add_arguments(p)
     a = p.parse_args(argv)
     if a.n_goals < 1:
         p.error(f"--n-goals = {a.n_goals} must be >= 1")
@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
         goals = rng.uniform(gs.low, gs.high, size=(a.n_goals, 3))
         env_kwargs = {"goal_space": space, "reward_type": "NMR", "max_episode_steps": a.max_episode_steps}
         t = time.perf_counter()
-        eps = collect(goals, ("pid", demo), env_kwargs=env_kwargs, seed=a.seed, n_workers=a.n_workers,
+        eps, _ = collect(goals, ("pid", demo), env_kwargs=env_kwargs, seed=a.seed, n_workers=a.n_workers,
                       chunk_size=8, progress=False)
         wall = time.perf_counter() - t
         ok = np.array([e.success for e in eps])
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
             "wall_s": round(wall, 2),
         }
         print(json.dumps({case: out["cases"][case]}), file=sys.stderr, flush=True)
-    print(json.dumps(out, indent=2))
+    record.save("pid_success", out, a)
     return 0
 
 

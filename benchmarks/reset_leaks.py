@@ -1,6 +1,7 @@
 """Open file descriptors and resident memory over many resets in one process.
 
-The FlyCraft reference leaks two descriptors per reset. Prints JSON with the growth.
+The FlyCraft reference leaks two descriptors per reset. Prints JSON with the growth (also written
+to ``benchmarks/results/reset_leaks.json`` with the machine, ``record.py``).
 
     python benchmarks/reset_leaks.py [--resets 10000]
 """
@@ -8,9 +9,10 @@ The FlyCraft reference leaks two descriptors per reset. Prints JSON with the gro
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
+
+import record
 
 
 def open_fds() -> int:
@@ -53,12 +55,14 @@ def measure(resets: int, steps_per_episode: int = 2) -> dict:
     }
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--resets", type=int, default=10_000)
-    args = ap.parse_args()
-    print(json.dumps(measure(args.resets), indent=2))
+    record.add_arguments(ap)
+    args = ap.parse_args(argv)
+    record.save("reset_leaks", measure(args.resets), args)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

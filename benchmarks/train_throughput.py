@@ -6,7 +6,8 @@ when ``use_sde`` is on); runs alternate
 (plain, gcpo, plain, gcpo, ...) so that the drift of a shared machine hits both alike. GCPO's
 cost includes the KL term and the curriculum: its periodic online evaluations (N goals every
 ``eval_freq`` steps, from ``train_gcpo.curriculum``), the mixture fits and the goal sampling.
-Prints JSON: env steps/s of each (training steps / wall time) and the overhead.
+Prints JSON (also written to ``benchmarks/results/train_throughput.json`` with the machine,
+``record.py``): env steps/s of each (training steps / wall time) and the overhead.
 
     python benchmarks/train_throughput.py [--steps 200000] [--repeats 2]
 """
@@ -14,21 +15,20 @@ Prints JSON: env steps/s of each (training steps / wall time) and the overhead.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import record
 
 
 def run_once(kind: str, steps: int, seed: int) -> float:
     import torch
     from stable_baselines3 import PPO
 
-    from gcpo import pipeline as pl
     from gcpo.config import EnvParams, TrainParams, load_section
+    from gcpo.pipeline.models import build_kl_ppo
+    from gcpo.pipeline.train import make_curriculum
     from gcpo.rl import CurriculumCallback, make_policy_kwargs, make_vec_env
 
     torch.set_num_threads(1)
@@ -46,8 +46,8 @@ def run_once(kind: str, steps: int, seed: int) -> float:
         )
         callbacks = []
     else:
-        model = pl.build_kl_ppo(env=env, ppo=ppo, seed=seed)
-        cur = pl.make_curriculum(tp.curriculum, env, seed, None)
+        model = build_kl_ppo(env=env, ppo=ppo, seed=seed)
+        cur = make_curriculum(tp.curriculum, env, seed, None)
         callbacks = [
             CurriculumCallback(
                 curriculum=cur, env_kwargs=env.env_kwargs(), eval_freq=tp.curriculum.eval_freq,
@@ -59,11 +59,12 @@ def run_once(kind: str, steps: int, seed: int) -> float:
     return model.num_timesteps / (time.perf_counter() - t0)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=200_000)
     ap.add_argument("--repeats", type=int, default=2)
-    args = ap.parse_args()
+    record.add_arguments(ap)
+    args = ap.parse_args(argv)
     rates: dict[str, list[float]] = {"plain": [], "gcpo": []}
     for r in range(args.repeats):
         for kind in ("plain", "gcpo"):
@@ -71,21 +72,18 @@ def main() -> None:
             print(f"{kind} run {r}: {rates[kind][-1]:.0f} steps/s", file=sys.stderr, flush=True)
     plain = sum(rates["plain"]) / len(rates["plain"])
     gcpo = sum(rates["gcpo"]) / len(rates["gcpo"])
-    print(
-        json.dumps(
-            {
-                "steps_per_run": args.steps,
-                "plain_ppo_steps_per_s": [round(x, 1) for x in rates["plain"]],
-                "kl_ppo_curriculum_steps_per_s": [round(x, 1) for x in rates["gcpo"]],
-                "plain_ppo_mean": round(plain, 1),
-                "kl_ppo_curriculum_mean": round(gcpo, 1),
-                "overhead_pct": round(100.0 * (plain / gcpo - 1.0), 1),
-                "limit_pct": 15.0,
-            },
-            indent=2,
-        )
-    )
+    out = {
+        "steps_per_run": args.steps,
+        "plain_ppo_steps_per_s": [round(x, 1) for x in rates["plain"]],
+        "kl_ppo_curriculum_steps_per_s": [round(x, 1) for x in rates["gcpo"]],
+        "plain_ppo_mean": round(plain, 1),
+        "kl_ppo_curriculum_mean": round(gcpo, 1),
+        "overhead_pct": round(100.0 * (plain / gcpo - 1.0), 1),
+        "limit_pct": 15.0,
+    }
+    record.save("train_throughput", out, args)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -16,6 +16,9 @@ and adds every package ``__init__.py`` on the way: importing ``gcpo.a.b`` runs
 of its closure. Nothing is imported: the analysed code never runs (no torch, no JSBSim), so this is
 cheap (a few tens of milliseconds for the whole package) and works on a broken environment.
 
+:func:`module_imports` gives the same imports one by one, ``(line, module it names)``, for
+:mod:`gcpo.layers`, which checks each against the layer map.
+
 The walk is deliberately conservative: an import inside a function counts even if the stage never
 calls that function (which functions run is not decidable from the source), so the closure is a
 superset of what a run executes. The only imports skipped are those under ``if TYPE_CHECKING:``,
@@ -75,6 +78,7 @@ __all__ = [
     "import_closure",
     "is_code_dep",
     "module_files",
+    "module_imports",
     "rewrite_deps",
     "stage_closures",
     "stage_scripts",
@@ -142,10 +146,10 @@ def _is_type_checking(test: ast.expr) -> bool:
 
 
 class _Imports(ast.NodeVisitor):
-    """Every import of a module: ``(level, module, names)`` (names is None for ``import x``)."""
+    """Every import of a module: ``(level, module, names, line)`` (names is None for ``import x``)."""
 
     def __init__(self) -> None:
-        self.found: list[tuple[int, str, tuple[str, ...] | None]] = []
+        self.found: list[tuple[int, str, tuple[str, ...] | None, int]] = []
 
     def visit_If(self, node: ast.If) -> None:
         if _is_type_checking(node.test):  # never executed; its ``else`` is
@@ -156,10 +160,10 @@ class _Imports(ast.NodeVisitor):
 
     def visit_Import(self, node: ast.Import) -> None:
         for alias in node.names:
-            self.found.append((0, alias.name, None))
+            self.found.append((0, alias.name, None, node.lineno))
 
     def visit_ImportFrom(self, node: ast.ImportFrom) -> None:
-        self.found.append((node.level or 0, node.module or "", tuple(a.name for a in node.names)))
+        self.found.append((node.level or 0, node.module or "", tuple(a.name for a in node.names), node.lineno))
 
     def visit_Call(self, node: ast.Call) -> None:
         f = node.func
@@ -167,11 +171,11 @@ class _Imports(ast.NodeVisitor):
         if fname in ("import_module", "__import__") and node.args:
             arg = node.args[0]
             if isinstance(arg, ast.Constant) and isinstance(arg.value, str) and _DOTTED.match(arg.value):
-                self.found.append((0, arg.value, None))
+                self.found.append((0, arg.value, None, node.lineno))
         self.generic_visit(node)
 
 
-def _imports_of(path: Path) -> list[tuple[int, str, tuple[str, ...] | None]]:
+def _imports_of(path: Path) -> list[tuple[int, str, tuple[str, ...] | None, int]]:
     source = path.read_bytes()
     try:
         tree = ast.parse(source, filename=str(path))
@@ -182,20 +186,52 @@ def _imports_of(path: Path) -> list[tuple[int, str, tuple[str, ...] | None]]:
     return v.found
 
 
+def _absolute(level: int, module: str, own: str | None, own_is_pkg: bool) -> str | None:
+    """The absolute name of ``from <level dots><module> import ...`` written in module ``own``
+    (None: a relative import outside a package, or above its top, which cannot run)."""
+    if not level:
+        return module
+    if own is None:
+        return None
+    base = own.split(".") if own_is_pkg else own.split(".")[:-1]
+    if level - 1 > len(base) - 1:
+        return None
+    base = base[: len(base) - (level - 1)]
+    return ".".join(base + ([module] if module else []))
+
+
+def module_imports(
+    path: Path | str, root: Path | str, *, packages: Sequence[str] = DEFAULT_PACKAGES
+) -> list[tuple[int, str]]:
+    """``(line, module)`` for every module of ``packages`` that an import written in ``path`` names.
+
+    The named module, not its parents: ``import gcpo.x.y`` and ``from gcpo.x import y`` (``y`` a
+    submodule) name ``gcpo.x.y``; ``from gcpo.x import name`` (not a submodule) names ``gcpo.x``.
+    Relative imports are made absolute; imports anywhere in the file count (module level, functions,
+    ``try``), those under ``if TYPE_CHECKING:`` do not, as in :func:`import_closure`.
+    """
+    root = Path(root).resolve()
+    path = Path(path) if Path(path).is_absolute() else root / path
+    own, own_is_pkg = _module_name(path, root, packages)
+    out: list[tuple[int, str]] = []
+    for level, module, names, line in _imports_of(path):
+        module = _absolute(level, module, own, own_is_pkg)
+        if not module or module.split(".")[0] not in packages:
+            continue
+        subs = [f"{module}.{n}" for n in names or () if n != "*" and module_files(f"{module}.{n}", root)[1]]
+        if names is None or len(subs) < len(names):  # ``import m``, or a name (or *) defined by m
+            out.append((line, module))
+        out.extend((line, s) for s in subs)
+    return out
+
+
 def _targets(
     path: Path, root: Path, packages: Sequence[str]
 ) -> Iterable[Path]:
     """The analysed files that the imports written in ``path`` run."""
     own, own_is_pkg = _module_name(path, root, packages)
-    for level, module, names in _imports_of(path):
-        if level:
-            if own is None:  # a relative import outside a package cannot run
-                continue
-            base = own.split(".") if own_is_pkg else own.split(".")[:-1]
-            if level - 1 > len(base) - 1:
-                continue
-            base = base[: len(base) - (level - 1)]
-            module = ".".join(base + ([module] if module else []))
+    for level, module, names, _ in _imports_of(path):
+        module = _absolute(level, module, own, own_is_pkg)
         if not module or module.split(".")[0] not in packages:
             continue
         files, is_module = module_files(module, root)

@@ -17,6 +17,10 @@ from typing import Any, Literal, Mapping, TypeVar
 
 import yaml
 
+from gcpo.curriculum.samplers import SAMPLER_NAMES
+from gcpo.demos.pid import DEMONSTRATORS
+from gcpo.envs.goals import GOAL_SPACES
+
 T = TypeVar("T")
 
 
@@ -253,9 +257,11 @@ def load_section(cls: type[T], name: str, path: str | Path = "params.yaml", para
 
 
 # ============================================================================ the sections
-GOAL_SPACE_NAMES = ("easy", "medium", "hard")
-SAMPLER_NAMES = ("mega", "rig", "discern", "none", "expert")
-DEMONSTRATOR_NAMES = ("classic", "energy")
+GOAL_SPACE_NAMES: tuple[str, ...] = tuple(GOAL_SPACES)
+"""the named goal spaces, from :data:`gcpo.envs.goals.GOAL_SPACES`"""
+DEMONSTRATOR_NAMES: tuple[str, ...] = DEMONSTRATORS
+"""the PID demonstrators, from :data:`gcpo.demos.pid.DEMONSTRATORS` (and ``SAMPLER_NAMES`` from
+:data:`gcpo.curriculum.samplers.SAMPLER_NAMES`)"""
 LR_SCHEDULES = ("constant", "linear")
 MAX_EPISODE_STEPS = 100_000
 """the largest episode cap accepted (the reference's demonstrations use 1200)"""
@@ -366,8 +372,6 @@ class CollectParams:
     chunk_size: int = spec(128, "goals per resumable chunk; speed only: the same bytes for any value", ge=1)
 
     def validate(self, prefix: str) -> None:
-        from gcpo.envs.goals import GOAL_SPACES
-
         space = GOAL_SPACES[self.goal_space]
         for i, axis in enumerate(("v", "mu", "chi")):
             lo, hi, _ = getattr(self.grid, axis)

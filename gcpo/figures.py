@@ -1,28 +1,40 @@
-"""Figures of the learning stages, as CSV for ``dvc plots`` and PNG for people."""
+"""The stages' figures and plot data: CSV for ``dvc plots`` (one header row, comma separated),
+PNG for people (matplotlib, Agg backend: no display needed). Every file is written atomically
+(:func:`gcpo.files.atomic_write`): a killed stage leaves the old file or the new one, never half
+of one."""
 
 from __future__ import annotations
 
+import csv
+import io
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from gcpo.files import atomic_write, write_csv
+
 
 def _plt():
     import matplotlib
 
-    matplotlib.use("Agg")
+    matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
     return plt
 
 
-def _save(fig, path: Path) -> None:
-    from gcpo.files import atomic_write
-
+def _save(fig, path: str | Path, **savefig: Any) -> Path:
+    """``fig`` as ``path`` (atomically), then closed; ``savefig``: ``Figure.savefig``'s keywords."""
+    path = Path(path)
     # the temporary name keeps the suffix: matplotlib picks the format from it
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, bbox_inches="tight"), suffix=path.suffix)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, **savefig), suffix=path.suffix)
     _plt().close(fig)
+    return path
+
+
+def _save_tight(fig, path: Path) -> None:
+    _save(fig, path, dpi=110, bbox_inches="tight")
 
 
 def plot_bc_loss(rows: Sequence[Mapping[str, Any]], path: Path) -> None:
@@ -39,13 +51,12 @@ def plot_bc_loss(rows: Sequence[Mapping[str, Any]], path: Path) -> None:
     ax.set_ylabel("BC loss (neg. log-likelihood - entropy bonus)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    _save(fig, path)
+    _save_tight(fig, path)
 
 
 def training_figures(histories: Sequence[Sequence[Mapping[str, Any]]], out: Path, goal_space: str, title: str) -> None:
     """``curve.csv`` / ``success.png`` / ``difficulty.png`` and ``goals.csv`` / ``goals.png``."""
     from gcpo.envs import get_goal_space
-    from gcpo.pipeline import write_csv
 
     space = get_goal_space(goal_space)
     curve, goals = [], []
@@ -78,7 +89,7 @@ def training_figures(histories: Sequence[Sequence[Mapping[str, Any]]], out: Path
         ax.set_title(title)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-        _save(fig, out / fname)
+        _save_tight(fig, out / fname)
     # the sampled behavioural goals over training (paper fig. 3c): one histogram per stage of training
     if goals:
         g = np.array([[r["timesteps"], r["v"], r["mu"], r["chi"]] for r in goals], dtype=float)
@@ -95,7 +106,7 @@ def training_figures(histories: Sequence[Sequence[Mapping[str, Any]]], out: Path
         axes[0].set_ylabel("density of behavioural goals")
         axes[-1].legend(fontsize=8)
         fig.suptitle(f"{title}: behavioural goals over training")
-        _save(fig, out / "goals.png")
+        _save_tight(fig, out / "goals.png")
 
 
 def plot_achieved_goals(results: Sequence[Mapping[str, Any]], path: Path, goal_space: str, title: str) -> None:
@@ -116,7 +127,7 @@ def plot_achieved_goals(results: Sequence[Mapping[str, Any]], path: Path, goal_s
     axes[0].set_ylabel("goals")
     axes[-1].legend(fontsize=8)
     fig.suptitle(f"{title}: achieved goals of successful evaluation episodes")
-    _save(fig, path)
+    _save_tight(fig, path)
 
 
 def plot_refinement(rows: Sequence[Mapping[str, Any]], path: Path) -> None:
@@ -132,4 +143,112 @@ def plot_refinement(rows: Sequence[Mapping[str, Any]], path: Path) -> None:
     ax2.set_ylabel("mean demonstration length [steps]", color="tab:red")
     ax1.set_xticks(it)
     ax1.grid(alpha=0.3)
-    _save(fig, path)
+    _save_tight(fig, path)
+
+
+# ------------------------------------------------------------------ demonstration sets
+def length_histogram(lengths: Sequence[int] | np.ndarray, bin_width: int = 20, max_length: int | None = None):
+    """Counts of trajectory lengths in bins ``[k w, (k+1) w)``; returns ``(bin_starts, counts)``."""
+    if bin_width < 1:
+        raise ValueError(f"bin_width={bin_width} must be >= 1")
+    x = np.asarray(lengths, dtype=np.int64).reshape(-1)
+    top = int(max_length if max_length is not None else (x.max() if x.size else 0))
+    n_bins = top // bin_width + 1
+    counts = np.bincount(np.clip(x // bin_width, 0, n_bins - 1), minlength=n_bins) if x.size else np.zeros(n_bins)
+    return np.arange(n_bins, dtype=np.int64) * bin_width, counts.astype(np.int64)
+
+
+def write_length_csv(
+    path: str | Path, lengths: Sequence[int] | np.ndarray, bin_width: int = 20, max_length: int | None = None
+) -> Path:
+    """``length,count`` rows of :func:`length_histogram` (``length`` = a bin's first step count)."""
+    path = Path(path)
+    starts, counts = length_histogram(lengths, bin_width, max_length)
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf)
+    w.writerow(["length", "count"])
+    for s, c in zip(starts, counts):
+        w.writerow([int(s), int(c)])
+    text = buf.getvalue()
+    atomic_write(path, lambda tmp: tmp.write_bytes(text.encode()))
+    return path
+
+
+def plot_length_histogram(
+    path: str | Path, lengths: Sequence[int] | np.ndarray, *, bin_width: int = 20, title: str = "demonstration lengths"
+) -> Path:
+    """A histogram of trajectory lengths with the mean and std in the title."""
+    plt = _plt()
+    x = np.asarray(lengths, dtype=np.int64)
+    starts, counts = length_histogram(x, bin_width)
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=110)
+    ax.bar(starts, counts, width=bin_width, align="edge", color="#265285", edgecolor="white", linewidth=0.5)
+    ax.set_xlabel("trajectory length [steps]")
+    ax.set_ylabel("trajectories")
+    stats = f"n={x.size}, {x.mean():.1f} ± {x.std():.1f} steps" if x.size else "n=0"
+    ax.set_title(f"{title} ({stats})", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _index_ticks(set_ticks, set_labels, values: np.ndarray, most: int = 5) -> None:
+    """Label cell indices with (at most ``most``) axis values."""
+    step = max(1, int(np.ceil(len(values) / most)))
+    idx = np.arange(0, len(values), step)
+    set_ticks(idx)
+    set_labels([f"{values[i]:g}" for i in idx])
+
+
+def plot_coverage(
+    path: str | Path,
+    goals: np.ndarray,
+    success: np.ndarray,
+    *,
+    title: str = "demonstration coverage",
+    ncols: int = 7,
+) -> Path:
+    """Success over (mu, chi), one small heatmap per airspeed band.
+
+    ``goals (G, 3)`` (v, mu, chi) and ``success (G,)``; the cells are the distinct values of
+    each axis among the goals (a grid), a cell's colour the fraction of its goals that
+    succeeded (grey: not tried).
+    """
+    plt = _plt()
+    goals = np.asarray(goals, dtype=np.float64).reshape(-1, 3)
+    success = np.asarray(success, dtype=bool).reshape(-1)
+    r = np.round(goals, 6)
+    vs, mus, chis = (np.unique(r[:, k]) for k in range(3))
+    n = max(len(vs), 1)
+    ncols = max(1, min(ncols, n))
+    nrows = (n + ncols - 1) // ncols
+    fig, axes = plt.subplots(nrows, ncols, figsize=(2.0 * ncols + 0.8, 1.9 * nrows + 0.6), dpi=110, squeeze=False)
+    cmap = plt.get_cmap("viridis").with_extremes(bad="#d0d0d0")
+    im = None
+    mi = {m: j for j, m in enumerate(mus)}
+    ci = {c: j for j, c in enumerate(chis)}
+    for k, v in enumerate(vs):
+        ax = axes[k // ncols][k % ncols]
+        tot = np.zeros((len(mus), len(chis)))
+        hit = np.zeros_like(tot)
+        sel = r[:, 0] == v
+        for (_, m, c), s in zip(r[sel], success[sel]):
+            tot[mi[m], ci[c]] += 1
+            hit[mi[m], ci[c]] += s
+        frac = np.ma.masked_where(tot == 0, hit / np.maximum(tot, 1))
+        im = ax.imshow(frac, origin="lower", aspect="auto", cmap=cmap, vmin=0.0, vmax=1.0, interpolation="nearest")
+        _index_ticks(ax.set_xticks, ax.set_xticklabels, chis)
+        _index_ticks(ax.set_yticks, ax.set_yticklabels, mus)
+        ax.set_title(f"v = {v:g} m/s ({int(hit.sum())}/{int(tot.sum())})", fontsize=7)
+        ax.tick_params(labelsize=6)
+        if k % ncols == 0:
+            ax.set_ylabel("mu [deg]", fontsize=7)
+        if k // ncols == nrows - 1:
+            ax.set_xlabel("chi [deg]", fontsize=7)
+    for k in range(n, nrows * ncols):
+        axes[k // ncols][k % ncols].axis("off")
+    total = f"{int(success.sum())}/{success.size} goals, {100.0 * success.mean():.1f} %" if success.size else "no goals"
+    fig.suptitle(f"{title}: {total}", fontsize=9)
+    fig.tight_layout()
+    if im is not None:
+        fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8, label="success")
+    return _save(fig, path)

@@ -12,7 +12,7 @@ import os
 import shutil
 import zipfile
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 
 class InputError(ValueError):
@@ -104,6 +104,26 @@ def write_json(path: str | Path, obj: Any) -> None:
     """Write ``obj`` as JSON (:func:`json_text`) atomically."""
     text = json_text(obj)
     atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+def write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None) -> None:
+    """Write ``rows`` as CSV atomically (for ``dvc plots``): a header of ``columns`` (default: the
+    first row's keys), then one line per row; a missing value is an empty cell, a float is written
+    with 6 significant digits."""
+    cols = list(columns) if columns is not None else (list(rows[0].keys()) if rows else [])
+    lines = [",".join(cols)]
+    for r in rows:
+        lines.append(",".join(_csv_cell(r.get(c)) for c in cols))
+    text = "\n".join(lines) + "\n"
+    atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+def _csv_cell(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
 
 
 ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)

@@ -13,6 +13,8 @@ from gcpo.files import InputError
 
 
 def parser(doc: str | None) -> argparse.ArgumentParser:
+    """The stage's argument parser: ``--params`` (default ``params.yaml``); described by the first
+    paragraph of ``doc`` (the script's docstring)."""
     p = argparse.ArgumentParser(
         description=(doc or "").split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -20,22 +22,15 @@ def parser(doc: str | None) -> argparse.ArgumentParser:
     return p
 
 
-def exit_status(main: Callable[..., Any], *args: Any) -> int:
-    """``main(*args)``'s exit status: 0, or 2 after one line ``error: ...`` on stderr for a bad
-    parameter or a bad input."""
+def run_stage(stage: Callable[[list[str] | None], Any], argv: list[str] | None = None) -> int:
+    """``stage(argv)``'s exit status: 0, or 2 after one line ``error: ...`` on stderr for a bad
+    parameter or a bad input. Every script's ``main(argv)`` returns it (``sys.exit(main())``)."""
     try:
-        main(*args)
+        stage(argv)
     except (ParamsError, InputError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     return 0
-
-
-def run_stage(main: Callable[[], Any]) -> None:
-    """Run a stage's ``main``; a bad parameter or a bad input ends it with one line and exit status 2."""
-    status = exit_status(main)
-    if status:
-        sys.exit(status)
 
 
 def require_dir(path: str | Path, flag: str) -> Path:

@@ -5,23 +5,21 @@
 
 Each D^k is written as its own demonstration set, ``<out>/d{k}``. Work in progress (the
 iteration's BC policy, warm-up, PPO policy, grid-rollout chunks, finished D^k) is kept under
-``--cache`` (outside the DVC out), so a killed run resumes from its last finished step.
+``--cache`` (outside the DVC out), so a killed run resumes from its last finished step. The work:
+:func:`gcpo.pipeline.refine.run`.
 """
 
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from gcpo import pipeline as pl  # noqa: E402
-from gcpo.config import CollectParams, EnvParams, RefineParams, load_section, make_grid, read_params  # noqa: E402
-from gcpo.files import staged_dir  # noqa: E402
-from gcpo.stage_cli import parser, require_dir, run_stage  # noqa: E402
+from gcpo.config import CollectParams, EnvParams, RefineParams, load_section, read_params
+from gcpo.pipeline.common import log
+from gcpo.pipeline.refine import run
+from gcpo.stage_cli import parser, require_dir, run_stage
 
 
-def main() -> None:
+def stage(argv: list[str] | None = None) -> None:
     ap = parser(__doc__)
     ap.add_argument("--d0", default="data/demos/d0")
     ap.add_argument("--out", default="data/demos/refined")
@@ -29,34 +27,25 @@ def main() -> None:
     ap.add_argument("--plots", default="plots/refine_demos")
     ap.add_argument("--cache", default="data/.cache/refine_demos")
     ap.add_argument("--no-progress", action="store_true")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     raw = read_params(args.params)
     refine = load_section(RefineParams, "refine_demos", params=raw)
     collect_p = load_section(CollectParams, "collect_demos", params=raw)
     env = load_section(EnvParams, "env", params=raw)
+    collect_p.env_kwargs(env)  # the demonstrations' env must be valid for this task's env section
 
     from gcpo.demos.dataset import DemoSet
-    from gcpo.demos.irpo import d0_metrics, refine_demos, refine_key
 
-    collect_p.env_kwargs(env)  # the demonstrations' env must be valid for this task's env section
     require_dir(args.d0, "--d0")
     d0 = DemoSet.load(args.d0)
-    n_grid = len(make_grid(collect_p.grid))
-    work = Path(args.cache) / refine_key(d0, refine, collect_p, env)
-    results = refine_demos(
-        d0, refine=refine, collect_params=collect_p, env=env, work_dir=work, progress=not args.no_progress, log=pl.log
-    )
-    with staged_dir(args.out) as tmp:
-        for r in results:
-            r.demos.save(tmp / f"d{r.k}")
-        pl.write_json(tmp / "index.json", {"iterations": refine.iterations, "sets": [f"d{r.k}" for r in results]})
-    rows = [d0_metrics(d0, n_grid)] + [r.metrics for r in results]
-    pl.write_json(args.metrics, {f"d{row['iteration']}": row for row in rows})
-    pl.write_csv(Path(args.plots) / "iterations.csv", rows, ["iteration", "n_trajectories", "coverage_pct", "length_mean", "smoothness_mean", "replaced", "added"])
-    from gcpo.figures import plot_refinement
+    run(d0, refine=refine, collect_params=collect_p, env=env, out=args.out, metrics=args.metrics, plots=args.plots,
+        cache=args.cache, progress=not args.no_progress, log=log)
 
-    plot_refinement(rows, Path(args.plots) / "iterations.png")
+
+def main(argv: list[str] | None = None) -> int:
+    """The stage's exit status (2 after one ``error:`` line for a bad parameter or input)."""
+    return run_stage(stage, argv)
 
 
 if __name__ == "__main__":
-    run_stage(main)
+    sys.exit(main())

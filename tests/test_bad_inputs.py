@@ -32,7 +32,7 @@ from gcpo.config import (
     read_params,
 )
 from gcpo.files import staged_dir, sweep_stale
-from tests.tiny_params import tiny_params
+from gcpo.repo import tiny_params
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = yaml.safe_load((ROOT / "params.yaml").read_text())
@@ -234,7 +234,7 @@ def _demo_set(path: Path) -> None:
     from gcpo.demos.collect import collect
     from gcpo.demos.dataset import DemoSet
 
-    eps = collect(np.array([[200.0, 0.0, 0.0], [180.0, 5.0, 10.0], [210.0, -5.0, -10.0]]), ("pid", "classic"),
+    eps, _ = collect(np.array([[200.0, 0.0, 0.0], [180.0, 5.0, 10.0], [210.0, -5.0, -10.0]]), ("pid", "classic"),
                   env_kwargs={"goal_space": "easy", "max_episode_steps": 400}, seed=0, n_workers=1, progress=False)
     DemoSet.from_episodes(eps, source="pid", iteration=0).save(path)
 
@@ -255,8 +255,10 @@ def test_stages_name_missing_or_corrupt_inputs(tmp_path):
     (tmp_path / "demos").mkdir()
     keep.add("demos")
     _assert_one_line(_stage(tmp_path, "pretrain_bc", params), "pretrain_bc.demos = 1 names")
-    # a truncated demonstration set
+    # a fraction that keeps fewer than 2 demonstrations, then a truncated demonstration set
     _demo_set(tmp_path / "demos" / "d0")
+    few = _with("pretrain_bc.fraction", 0.01, _with("pretrain_bc.demos", 0, tiny_params(BASE)))
+    _assert_one_line(_stage(tmp_path, "pretrain_bc", _write(tmp_path, few)), "pretrain_bc.fraction = 0.01 keeps 1 of the")
     npz = tmp_path / "demos" / "d0" / "demos.npz"
     npz.write_bytes(npz.read_bytes()[: npz.stat().st_size // 2])
     _assert_one_line(_stage(tmp_path, "pretrain_bc", _write(tmp_path, _with("pretrain_bc.demos", 0, tiny_params(BASE)))), str(npz))
@@ -308,7 +310,7 @@ def test_collect_refuses_to_replace_a_file_and_report_keeps_foreign_figures(tmp_
 # ----------------------------------------------------------------------- killed stages
 _HOLD = """
 import sys, time
-sys.path.insert(0, {root!r})
+
 from gcpo.files import staged_dir
 with staged_dir({final!r}) as tmp:
     (tmp / "half.bin").write_bytes(b"x" * 1000)

@@ -111,7 +111,7 @@ def test_seeds_validated(tmp_path):
 
 
 def test_outputs_keep_no_wall_clock():
-    from gcpo.pipeline import WALL_CLOCK_KEYS, without_wall_clock
+    from gcpo.pipeline.common import WALL_CLOCK_KEYS, without_wall_clock
 
     m = {"seed": 0, "time_s": 1.0, "steps_per_s": 2.0, "train_time_s": 3.0, "wall_s": 4.0, "total_steps": 5}
     assert without_wall_clock(m) == {"seed": 0, "total_steps": 5}

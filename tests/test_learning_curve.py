@@ -1,39 +1,61 @@
-"""The learning-curve benchmark's configurations: parsed, applied to params.yaml, validated."""
+"""The learning-curve benchmark's configurations: parsed, applied to params.yaml, validated.
+
+The benchmark is a script, so it runs as one (``--dry-run`` validates the configurations and
+prints each one's ``train_gcpo`` section, with no models and no training).
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
-from benchmarks.learning_curve import DEFAULT_CONFIGS, parse_config, train_section
-from gcpo.config import ParamsError, TrainParams, load_section
+from gcpo.config import TrainParams, load_section, to_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "benchmarks" / "learning_curve.py"
 
 
-def test_parse_config_reads_names_and_yaml_values():
-    assert parse_config("lr=ppo.lr=0.0001,curriculum.sampler=rig") == (
-        "lr", {"ppo.lr": 0.0001, "curriculum.sampler": "rig"}
-    )
-    assert parse_config("base=") == ("base", {})
-    assert parse_config(DEFAULT_CONFIGS[1]) == ("gsde", {"ppo.use_sde": True})
-    with pytest.raises(ValueError, match="NAME=KEY=VALUE"):
-        parse_config("=ppo.lr=1")
-    with pytest.raises(ValueError, match="is not KEY=VALUE"):
-        parse_config("x=ppo.lr")
+def _run(*configs: str) -> subprocess.CompletedProcess:
+    args = [a for c in configs for a in ("--config", c)]
+    return subprocess.run([sys.executable, str(SCRIPT), *args, "--dry-run"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
 
 
-def test_train_section_applies_overrides_to_the_params_file():
-    base = load_section(TrainParams, "train_gcpo", "params.yaml")
-    assert train_section({}) == base
-    changed = train_section({"ppo.lr": 1e-4, "curriculum.kappa": 0.5})
-    assert changed.ppo.lr == 1e-4 and changed.curriculum.kappa == 0.5
-    assert changed.ppo.total_steps == base.ppo.total_steps
+def _sections(*configs: str) -> dict:
+    p = _run(*configs)
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout)
+
+
+def test_configurations_apply_their_overrides_to_the_params_file():
+    base = to_dict(load_section(TrainParams, "train_gcpo", ROOT / "params.yaml"))
+    got = _sections("base=", "lr=ppo.lr=0.0001,curriculum.sampler=rig,curriculum.kappa=0.5")
+    assert set(got) == {"base", "lr"}
+    assert got["base"] == base
+    lr = got["lr"]
+    assert lr["ppo"]["lr"] == 1e-4 and lr["curriculum"]["sampler"] == "rig" and lr["curriculum"]["kappa"] == 0.5
+    assert lr["ppo"]["total_steps"] == base["ppo"]["total_steps"]  # the rest as in params.yaml
+
+
+def test_default_configurations_are_diagonal_noise_and_gsde():
+    got = _sections()
+    assert {k: v["ppo"]["use_sde"] for k, v in got.items()} == {"diagonal": False, "gsde": True}
 
 
 @pytest.mark.parametrize(
-    "overrides, message",
+    "config, message",
     [
-        ({"ppo.lr": -1}, "train_gcpo.ppo.lr = -1.0 is out of range"),
-        ({"ppo.foo": 1}, "train_gcpo.ppo.foo is not a known key"),
-        ({"curriculum.sampler": "best"}, "train_gcpo.curriculum.sampler"),
+        ("=ppo.lr=1", "expected NAME=KEY=VALUE"),
+        ("x=ppo.lr", "'ppo.lr' is not KEY=VALUE"),
+        ("x=ppo.lr=-1", "train_gcpo.ppo.lr = -1.0 is out of range"),
+        ("x=ppo.foo=1", "train_gcpo.ppo.foo is not a known key"),
+        ("x=curriculum.sampler=best", "train_gcpo.curriculum.sampler"),
     ],
 )
-def test_train_section_rejects_bad_overrides(overrides, message):
-    with pytest.raises(ParamsError, match=message.replace(".", r"\.")):
-        train_section(overrides)
+def test_bad_configurations_stop_before_anything_runs(config, message):
+    p = _run(config)
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert message in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert p.stdout == ""

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 import torch as th
 
-from gcpo.demos import rollout
 from gcpo.demos.dataset import ARRAY_NAMES, DemoSet, read_npz, write_npz
 from gcpo.demos.rollout import Episode
 from gcpo.files import InputError, MissingInputError, read_json
@@ -300,9 +299,8 @@ METRICS = [metrics_missing, metrics_not_json, metrics_not_utf8, metrics_list, me
 CASES = (
     [pytest.param(DemoSet.load, c, id=f"demos-{c.__name__}") for c in DEMOS]
     + [pytest.param(load_policy, c, id=f"policy-{c.__name__}") for c in POLICIES]
-    + [pytest.param(rollout.load_policy, c, id=f"rollout-{c.__name__}") for c in POLICIES]
     + [pytest.param(_load_model, c, id=f"model-{c.__name__}") for c in MODELS]
-    + [pytest.param(rollout.load_policy, c, id=f"rollout-{c.__name__}") for c in MODELS if c is not model_bad_data]
+    + [pytest.param(load_policy, c, id=f"policy-{c.__name__}") for c in MODELS if c is not model_bad_data]
     + [pytest.param(lambda p: read_json(p, "metrics"), c, id=f"json-{c.__name__}") for c in METRICS]
 )
 
@@ -340,16 +338,16 @@ def test_valid_demoset_round_trips(valid, tmp_path):
 
 def test_valid_policy_round_trips(valid):
     want = _policy()
-    for loaded in (load_policy(valid["policy"]), rollout.load_policy(valid["policy"])):
-        assert type(loaded) is type(want)
-        got, ref = loaded.state_dict(), want.state_dict()
-        assert list(got) == list(ref) and all(th.equal(got[k], ref[k]) for k in ref)
-        x = th.ones(3, 5)
-        with th.no_grad():
-            assert th.equal(loaded._predict(x, deterministic=True), want._predict(x, deterministic=True))
-    # a whole pickled policy (imitation's save_policy) still loads through the rollout loader
+    loaded = load_policy(valid["policy"])
+    assert type(loaded) is type(want)
+    got, ref = loaded.state_dict(), want.state_dict()
+    assert list(got) == list(ref) and all(th.equal(got[k], ref[k]) for k in ref)
+    x = th.ones(3, 5)
+    with th.no_grad():
+        assert th.equal(loaded._predict(x, deterministic=True), want._predict(x, deterministic=True))
+    # a whole pickled policy (imitation's save_policy) loads too
     th.save(want, valid["policy"].with_name("pickled.pt"))
-    assert th.equal(rollout.load_policy(valid["policy"].with_name("pickled.pt")).log_std, want.log_std)
+    assert th.equal(load_policy(valid["policy"].with_name("pickled.pt")).log_std, want.log_std)
 
 
 def test_valid_sb3_model_round_trips(valid):
@@ -360,6 +358,6 @@ def test_valid_sb3_model_round_trips(valid):
     assert type(ours) is PPO
     a, b = ours.policy.state_dict(), plain.policy.state_dict()
     assert list(a) == list(b) and all(th.equal(a[k], b[k]) for k in a)
-    pol = rollout.load_policy(valid["model"])
+    pol = load_policy(valid["model"])
     assert all(th.equal(pol.state_dict()[k], a[k]) for k in a)
     assert read_json(valid["metrics"], "metrics") == {"success_rate": 0.5}

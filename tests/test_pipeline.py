@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from tests.pipeline_repo import ROOT, make_pipeline_repo, run_in, stages_ran
-from tests.tiny_params import tiny_params
+from gcpo.repo import PROJECT as ROOT, make_pipeline_repo, run_in, stages_ran
+from gcpo.repo import tiny_params
 
 
 def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:

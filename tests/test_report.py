@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from gcpo.report import PAPER_TABLE2_NMR, aggregate, mean_std, ordering_checks, results_table
+from gcpo.pipeline.report import PAPER_TABLE2_NMR, aggregate, mean_std, ordering_checks, results_table
 
 
 def _rows(method, nmr, seeds=(0, 1), demos=0):

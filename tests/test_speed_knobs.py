@@ -8,8 +8,9 @@ claim is tested elsewhere, named there)."""
 from __future__ import annotations
 
 import ast
-import sys
+import runpy
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -107,11 +108,7 @@ def test_outputs_do_not_record_speed_knobs():
 
 def test_collection_bytes_do_not_depend_on_workers_or_chunks(tmp_path):
     """The demonstration set's bytes (the stage's output) with 1 or 2 workers and any chunking."""
-    sys.path.insert(0, str(ROOT / "stages"))
-    try:
-        import collect_demos as stage
-    finally:
-        sys.path.remove(str(ROOT / "stages"))
+    stage = SimpleNamespace(**runpy.run_path(str(ROOT / "stages" / "collect_demos.py")))  # its main, not run
     base = {
         "env": {"goal_space": "easy", "reward_type": "NMR", "delta": 0.058, "n_r": 10, "max_episode_steps": 400,
                 "gamma": 0.995},

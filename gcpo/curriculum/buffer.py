@@ -10,15 +10,13 @@ all previously stored goals are multiplied by a forgetting factor
 mixture of what the policy could achieve in the past: recent competence
 dominates, old successes fade out but are never weighted negatively.
 
-The buffer is deliberately dumb: it stores arrays, decays, prunes and
-serialises.  Density fitting lives in :mod:`gcpo.curriculum.gmm` and the
+The buffer is deliberately dumb: it stores arrays, decays and prunes.  Density fitting lives in :mod:`gcpo.curriculum.gmm` and the
 goal transforms in :mod:`gcpo.curriculum.samplers`.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
@@ -165,42 +163,3 @@ class GoalBuffer:
             self._goals = self._goals[keep]
             self._weights = self._weights[keep]
         return removed
-
-    def clear(self) -> None:
-        """Remove all goals."""
-        self._goals = np.empty((0, self.goal_dim), dtype=np.float64)
-        self._weights = np.empty((0,), dtype=np.float64)
-
-    # ---------------------------------------------------------- checkpointing
-    def state_dict(self) -> dict[str, Any]:
-        """Serialisable snapshot using only plain Python types.
-
-        Lists/floats/ints (no numpy arrays) so the result survives
-        ``json.dump`` and ``torch.load(..., weights_only=True)``.
-        """
-        return {
-            "capacity": self.capacity,
-            "goal_dim": self.goal_dim,
-            "goals": self._goals.tolist(),
-            "weights": self._weights.tolist(),
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore a snapshot produced by :meth:`state_dict` (in place)."""
-        goal_dim = int(state["goal_dim"])
-        if goal_dim != self.goal_dim:
-            raise ValueError(f"state goal_dim {goal_dim} != buffer goal_dim {self.goal_dim}")
-        capacity = state.get("capacity")
-        goals = np.asarray(state["goals"], dtype=np.float64).reshape(-1, goal_dim)
-        weights = np.asarray(state["weights"], dtype=np.float64).reshape(-1)
-        if goals.shape[0] != weights.shape[0]:
-            raise ValueError(
-                f"state has {goals.shape[0]} goals but {weights.shape[0]} weights"
-            )
-        if not (np.all(np.isfinite(goals)) and np.all(np.isfinite(weights))):
-            raise ValueError("state contains non-finite goals or weights")
-        if np.any(weights < 0):
-            raise ValueError("state contains negative weights")
-        self.capacity = None if capacity is None else int(capacity)
-        self._goals = goals.copy()
-        self._weights = weights.copy()

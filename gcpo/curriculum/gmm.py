@@ -57,7 +57,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
@@ -421,36 +421,3 @@ class WeightedGaussianMixture:
         labels = rng.choice(self.n_components, size=n, p=self.weights_ / self.weights_.sum())
         z = rng.standard_normal((n, d))
         return self.means_[labels] + np.einsum("nij,nj->ni", chol[labels], z)
-
-    # ---------------------------------------------------------- checkpointing
-    def state_dict(self) -> dict[str, Any]:
-        """Fitted parameters as plain Python lists (``None`` entries if unfitted)."""
-        def lst(a: np.ndarray | None) -> list[Any] | None:
-            return None if a is None else a.tolist()
-
-        return {
-            "n_components": self.n_components,
-            "weights": lst(self.weights_),
-            "means": lst(self.means_),
-            "covariances": lst(self.covariances_),
-            "converged": self.converged_,
-            "n_iter": self.n_iter_,
-            "lower_bound": self.lower_bound_,
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore fitted parameters saved by :meth:`state_dict`."""
-        if int(state["n_components"]) != self.n_components:
-            raise ValueError(
-                f"state has n_components={state['n_components']}, model has {self.n_components}"
-            )
-        if state["means"] is None:
-            self.weights_ = self.means_ = self.covariances_ = self.precisions_cholesky_ = None
-        else:
-            self.weights_ = np.asarray(state["weights"], dtype=np.float64)
-            self.means_ = np.asarray(state["means"], dtype=np.float64)
-            self.covariances_ = np.asarray(state["covariances"], dtype=np.float64)
-            self.precisions_cholesky_ = _precision_cholesky(_cholesky(self.covariances_))
-        self.converged_ = bool(state["converged"])
-        self.n_iter_ = int(state["n_iter"])
-        self.lower_bound_ = float(state["lower_bound"])

@@ -75,20 +75,6 @@ def _as_rng(rng: np.random.Generator | int) -> np.random.Generator:
     raise TypeError(f"rng must be a numpy.random.Generator or an int seed, got {type(rng).__name__}")
 
 
-def _rng_state(rng: np.random.Generator) -> dict[str, Any]:
-    # bit_generator.state is a dict of str/int (plain, JSON-able).
-    return dict(rng.bit_generator.state)
-
-
-def _set_rng_state(rng: np.random.Generator, state: dict[str, Any]) -> None:
-    name = type(rng.bit_generator).__name__
-    if state.get("bit_generator") != name:
-        raise ValueError(
-            f"saved RNG state is for {state.get('bit_generator')!r}, sampler uses {name!r}"
-        )
-    rng.bit_generator.state = state
-
-
 class BoxScaler:
     """Affine map between the desired goal box and the unit cube.
 
@@ -182,15 +168,6 @@ class GoalSampler:
             return np.empty((0, self.goal_dim))
         goals = self._sample(n) if self.ready else self.uniform(n)
         return self.scaler.clip(goals)
-
-    # ---------------------------------------------------------- checkpointing
-    def state_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "rng": _rng_state(self.rng)}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        if state.get("name") != self.name:
-            raise ValueError(f"state is for sampler {state.get('name')!r}, this is {self.name!r}")
-        _set_rng_state(self.rng, state["rng"])
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(low={self.low.tolist()}, high={self.high.tolist()}, ready={self.ready})"
@@ -339,10 +316,10 @@ class DensitySampler(GoalSampler):
         """``n`` goals from the fitted GMM restricted to the box (samples outside are redrawn).
 
         Clipping every out-of-box sample would put a point mass on the box's faces (MEGA's
-        lowest-density candidates lie outside the achieved goals, so a quarter of its goals sat
-        exactly on a face: v = 100 or 300 m/s, chi = +-170 deg). Redrawing samples from the
-        mixture truncated to the desired space instead; after ``MAX_REDRAWS`` rounds the few
-        still outside (a mixture almost entirely outside the box) are clipped.
+        lowest-density candidates tend to lie outside the achieved goals, so many would land
+        exactly on a face). They are redrawn instead, which samples the mixture truncated to the
+        desired space; after ``MAX_REDRAWS`` rounds the few still outside (a mixture almost
+        entirely outside the box) are clipped.
         """
         u = self.gmm.sample(n, self.rng)
         for _ in range(self.MAX_REDRAWS):
@@ -351,17 +328,6 @@ class DensitySampler(GoalSampler):
                 break
             u[out] = self.gmm.sample(out.size, self.rng)
         return self.scaler.clip(self.scaler.inverse_transform(u))
-
-    def state_dict(self) -> dict[str, Any]:
-        state = super().state_dict()
-        state["fitted"] = self._fitted
-        state["gmm"] = self.gmm.state_dict()
-        return state
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        super().load_state_dict(state)
-        self.gmm.load_state_dict(state["gmm"])
-        self._fitted = bool(state["fitted"]) and self.gmm.is_fitted
 
 
 class RigSampler(DensitySampler):
@@ -449,19 +415,6 @@ class DiscernSampler(DensitySampler):
 
     def log_density(self, goals: np.ndarray) -> np.ndarray:
         raise NotImplementedError("DiscernSampler does not fit a density")
-
-    def state_dict(self) -> dict[str, Any]:
-        state = GoalSampler.state_dict(self)
-        state["fitted"] = self._fitted
-        state["box_low"] = None if self.box_low is None else self.box_low.tolist()
-        state["box_high"] = None if self.box_high is None else self.box_high.tolist()
-        return state
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        GoalSampler.load_state_dict(self, state)
-        self.box_low = None if state["box_low"] is None else np.asarray(state["box_low"], dtype=np.float64)
-        self.box_high = None if state["box_high"] is None else np.asarray(state["box_high"], dtype=np.float64)
-        self._fitted = bool(state["fitted"]) and self.box_low is not None
 
 
 def make_sampler(
@@ -595,21 +548,3 @@ class Curriculum:
     def sample_goals(self, n: int) -> np.ndarray:
         """Behavioural goals for training, shape ``(n, d)``."""
         return self.sampler.sample(n)
-
-    def state_dict(self) -> dict[str, Any]:
-        """Plain-Python snapshot (buffer, sampler model and RNG state)."""
-        return {
-            "kappa": self.kappa,
-            "prune_below": self.prune_below,
-            "n_evaluations": self.n_evaluations,
-            "buffer": self.buffer.state_dict(),
-            "sampler": self.sampler.state_dict(),
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore a snapshot; subsequent samples match the uninterrupted run."""
-        self.kappa = validate_kappa(state["kappa"])
-        self.prune_below = float(state["prune_below"])
-        self.n_evaluations = int(state["n_evaluations"])
-        self.buffer.load_state_dict(state["buffer"])
-        self.sampler.load_state_dict(state["sampler"])

@@ -1,19 +1,21 @@
 """Fly a controller on every goal of a grid, on every core, resumably.
 
 :func:`collect` splits the goals into chunks of ``chunk_size`` consecutive goals. Each chunk is
-flown by one worker process (a ``multiprocessing`` pool; ``n_workers=1`` runs in this process)
-and, with a ``resume_dir``, written atomically as ``<resume_dir>/<key>/chunk_{i:05d}.npz``
-(a temporary file, then ``os.replace``). A rerun with the same inputs loads the finished chunks
-and flies only the missing ones, so a killed collection resumes where it stopped.
+flown by one worker process (:func:`run_in_workers`: a ``multiprocessing`` pool; ``n_workers=1``
+runs in this process) and, with a ``resume_dir``, written atomically as
+``<resume_dir>/<key>/chunk_{i:05d}.npz`` (:func:`gcpo.demos.dataset.pack_episodes`, written by
+:func:`gcpo.files.atomic_write`). A rerun with the same inputs loads the finished chunks and
+flies only the missing ones, so a killed collection resumes where it stopped.
 
 ``<key>`` is a hash of everything that determines the result (:func:`collection_key`): the goals,
-the controller spec (for a policy, the file's bytes), the env kwargs, the seed, the chunking, and
-the source of every file a collection can execute: the import closure of this module
-(:func:`gcpo.codedeps.import_closure`: the env, the rollout and PID code, and the policy-loading
-code of ``gcpo.rl`` that :class:`~gcpo.demos.rollout.PolicyController` imports), plus, for an
-``("import", ...)`` controller, the closure of the factory's module. A changed grid, controller or
-code therefore never reuses stale chunks; each chunk file carries the key too and is rejected if it
-does not match or cannot be read.
+the controller spec, the env kwargs, the seed, the chunking, and the source of every file a
+collection can execute: the import closure of this module
+(:func:`gcpo.codedeps.import_closure`: the env, the rollout, PID and data-layout code), plus, for
+a ``("policy", path)`` controller, the policy file's bytes and the closure of the module of
+:data:`~gcpo.demos.rollout.POLICY_CONTROLLER` (the policy loading and acting code of
+``gcpo.rl``), and for an ``("import", ...)`` controller the closure of the factory's module. A
+changed grid, controller or code therefore never reuses stale chunks; each chunk file carries
+the key too and is rejected if it does not match or cannot be read.
 
 Results do not depend on ``n_workers`` or on ``chunk_size``: goal ``i`` is always flown from the
 env's exact reset with seed ``episode_seed(seed, i)`` and a freshly reset controller.
@@ -26,15 +28,15 @@ import json
 import multiprocessing as mp
 import os
 import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from gcpo.demos.dataset import read_npz, write_npz
+from gcpo.demos.dataset import pack_episodes, read_npz, unpack_episodes, write_npz
 from gcpo.demos.rollout import (
-    REASON_CODE,
-    REASONS,
+    POLICY_CONTROLLER,
     ControllerSpec,
     Episode,
     check_spec,
@@ -45,7 +47,7 @@ from gcpo.demos.rollout import (
 )
 from gcpo.files import atomic_write
 
-CHUNK_FORMAT = "gcpo-collect-chunk/1"
+CHUNK_FORMAT = "gcpo-collect-chunk/2"
 """version tag of the chunk files (part of the key)"""
 
 _ROOT = Path(__file__).resolve().parents[2]
@@ -64,12 +66,18 @@ def _file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _code_files(root: Path | None = None) -> list[str]:
-    """Repo-relative paths of the sources whose content is part of the key: the import closure of
-    this module (a changed env, rollout, PID or policy code never reuses old chunks)."""
+def _closure(target: str | Path, root: Path) -> list[str]:
+    """Repo-relative paths of the import closure of ``target`` (a module name or a file) under
+    ``root``, less :data:`_NOT_IN_KEY`."""
     from gcpo.codedeps import import_closure
 
-    return [f for f in import_closure("gcpo.demos.collect", _ROOT if root is None else root) if f not in _NOT_IN_KEY]
+    return [f for f in import_closure(target, root) if f not in _NOT_IN_KEY]
+
+
+def _code_files(root: Path | None = None) -> list[str]:
+    """Repo-relative paths of the sources whose content is part of every key: the import closure
+    of this module (a changed env, rollout, PID or data-layout code never reuses old chunks)."""
+    return _closure("gcpo.demos.collect", _ROOT if root is None else root)
 
 
 def _hash_files(root: Path, files: Iterable[str]) -> dict[str, str]:
@@ -96,9 +104,11 @@ def _code_fingerprint(root: Path | None = None) -> dict[str, str]:
 
 def _spec_fingerprint(spec: ControllerSpec) -> Any:
     spec = check_spec(spec)
-    if spec[0] == "policy":  # the code that loads and runs it is in the closure (_code_files)
+    if spec[0] == "policy":  # the file, and the code that loads and flies it (read, not imported)
         p = Path(spec[1])
-        return ["policy", _file_sha256(p) if p.exists() else f"missing:{p}"]
+        module = POLICY_CONTROLLER.partition(":")[0]
+        code = _hash_files(_ROOT, _closure(module, _ROOT))
+        return ["policy", _file_sha256(p) if p.exists() else f"missing:{p}", code]
     out = [spec[0], spec[1], dict(spec[2]) if len(spec) > 2 and spec[2] else {}]
     if spec[0] == "import":  # the factory's module (and, under the repository, what it imports)
         import importlib.util
@@ -114,9 +124,7 @@ def _spec_fingerprint(spec: ControllerSpec) -> Any:
             origin_path = Path(origin).resolve()
             out.append(_file_sha256(origin_path))
             if origin_path.is_relative_to(_ROOT):
-                from gcpo.codedeps import import_closure
-
-                out.append(_hash_files(_ROOT, import_closure(origin_path, _ROOT)))
+                out.append(_hash_files(_ROOT, _closure(origin_path, _ROOT)))
     return out
 
 
@@ -147,57 +155,6 @@ def collection_key(
 
 
 # ---------------------------------------------------------------------------- chunk files
-def episodes_to_arrays(episodes: Sequence[Episode]) -> dict[str, np.ndarray]:
-    """Pack episodes into flat arrays (the chunk-file layout)."""
-    n = len(episodes)
-    obs_off = np.zeros(n + 1, np.int64)
-    act_off = np.zeros(n + 1, np.int64)
-    for i, e in enumerate(episodes):
-        obs_off[i + 1] = obs_off[i] + e.observation.shape[0]
-        act_off[i + 1] = act_off[i] + e.actions.shape[0]
-
-    def cat(name: str, width: int) -> np.ndarray:
-        parts = [getattr(e, name) for e in episodes]
-        return np.concatenate(parts).astype(np.float32) if parts else np.zeros((0, width), np.float32)
-
-    return {
-        "index": np.array([e.index for e in episodes], np.int64),
-        "seed": np.array([e.seed for e in episodes], np.int64),
-        "goal": np.array([e.goal for e in episodes], np.float64).reshape(n, 3),
-        "success": np.array([e.success for e in episodes], np.bool_),
-        "length": np.array([e.length for e in episodes], np.int64),
-        "reason": np.array([REASON_CODE[e.reason] for e in episodes], np.int8),
-        "obs_offsets": obs_off,
-        "act_offsets": act_off,
-        "observation": cat("observation", 8),
-        "achieved_goal": cat("achieved_goal", 3),
-        "desired_goal": cat("desired_goal", 3),
-        "actions": cat("actions", 4),
-    }
-
-
-def arrays_to_episodes(a: Mapping[str, np.ndarray]) -> list[Episode]:
-    """Inverse of :func:`episodes_to_arrays`."""
-    out = []
-    oo, ao = a["obs_offsets"], a["act_offsets"]
-    for i in range(len(a["index"])):
-        out.append(
-            Episode(
-                index=int(a["index"][i]),
-                seed=int(a["seed"][i]),
-                goal=np.array(a["goal"][i], np.float64),
-                success=bool(a["success"][i]),
-                length=int(a["length"][i]),
-                reason=REASONS[int(a["reason"][i])],
-                observation=a["observation"][oo[i] : oo[i + 1]],
-                achieved_goal=a["achieved_goal"][oo[i] : oo[i + 1]],
-                desired_goal=a["desired_goal"][oo[i] : oo[i + 1]],
-                actions=a["actions"][ao[i] : ao[i + 1]],
-            )
-        )
-    return out
-
-
 def chunk_path(directory: Path, i: int) -> Path:
     return Path(directory) / f"chunk_{i:05d}.npz"
 
@@ -222,25 +179,15 @@ def _read_chunk(path: Path, key: str, expect_index: np.ndarray) -> dict[str, np.
 
 
 # ---------------------------------------------------------------------------- workers
-_WORKER: dict[str, Any] = {}
+WORKER: dict[str, Any] = {}
+"""what a worker of :func:`run_in_workers` holds, built once per process: ``env`` and, when a
+controller spec was given, ``controller``"""
 
 
-def _init_worker(spec: ControllerSpec, env_kwargs: Mapping[str, Any]) -> None:
-    _WORKER["env"] = make_env(env_kwargs)
-    _WORKER["controller"] = make_controller(spec)
-
-
-def _fly_chunk(task: tuple) -> tuple[int, dict[str, np.ndarray], int]:
-    i, indices, goals, seed, keep_failures, out_path, key = task
-    env, ctrl = _WORKER["env"], _WORKER["controller"]
-    eps = [
-        run_episode(env, ctrl, g, seed=episode_seed(seed, k), index=int(k), keep_trajectory=keep_failures)
-        for k, g in zip(indices, goals)
-    ]
-    arrays = episodes_to_arrays(eps)
-    if out_path is not None:
-        _write_chunk(Path(out_path), arrays, key)
-    return i, arrays, int(sum(e.length for e in eps))
+def _init_worker(env_kwargs: Mapping[str, Any], spec: ControllerSpec | None) -> None:
+    WORKER["env"] = make_env(env_kwargs)
+    if spec is not None:
+        WORKER["controller"] = make_controller(spec)
 
 
 def resolve_workers(n_workers: int) -> int:
@@ -250,13 +197,95 @@ def resolve_workers(n_workers: int) -> int:
     return n_workers if n_workers > 0 else (os.cpu_count() or 1)
 
 
+def run_in_workers(
+    fn: Callable[[Any], Any],
+    tasks: Sequence[Any],
+    on_result: Callable[[Any], None],
+    *,
+    n_workers: int,
+    env_kwargs: Mapping[str, Any],
+    spec: ControllerSpec | None = None,
+    method: str | None = None,
+) -> int:
+    """``fn(task)`` for every task, each call in a process whose :data:`WORKER` holds an env
+    ``make_env(env_kwargs)`` (and the controller of ``spec``); ``on_result`` gets each result
+    here, as it arrives (in completion order). Returns the number of processes used.
+
+    ``n_workers`` (0 = every core, :func:`resolve_workers`) is capped at the number of tasks; one
+    runs the tasks in this process. ``method`` is the start method of the pool (default ``fork``
+    where there is one, else ``spawn``).
+    """
+    workers = min(resolve_workers(n_workers), len(tasks))
+    if workers <= 1:
+        if tasks:
+            _init_worker(env_kwargs, spec)
+        try:
+            for task in tasks:
+                on_result(fn(task))
+        finally:
+            WORKER.clear()
+        return 1
+    method = method or "fork"
+    if method not in mp.get_all_start_methods():
+        method = "spawn"
+    pool = mp.get_context(method).Pool(workers, initializer=_init_worker, initargs=(dict(env_kwargs), spec))
+    try:
+        for result in pool.imap_unordered(fn, tasks, chunksize=1):
+            on_result(result)
+    except BaseException:
+        pool.terminate()
+        pool.join()
+        raise
+    pool.close()
+    pool.join()
+    return workers
+
+
+def _fly_chunk(task: tuple) -> tuple[int, dict[str, np.ndarray], int]:
+    i, indices, goals, seed, keep_failures, out_path, key = task
+    env, ctrl = WORKER["env"], WORKER["controller"]
+    eps = [
+        run_episode(env, ctrl, g, seed=episode_seed(seed, k), index=int(k), keep_trajectory=keep_failures)
+        for k, g in zip(indices, goals)
+    ]
+    arrays = pack_episodes(eps)
+    if out_path is not None:
+        _write_chunk(Path(out_path), arrays, key)
+    return i, arrays, int(sum(e.length for e in eps))
+
+
 # ---------------------------------------------------------------------------- collect
-class CollectStats(dict):
-    """Counters of the last :func:`collect` call (a dict: chunks, reused, flown, steps, wall_s)."""
+@dataclass(frozen=True)
+class CollectStats:
+    """What one :func:`collect` call did."""
+
+    chunks: int
+    """chunks of the collection"""
+    reused_chunks: int
+    """chunks read back from the resume directory"""
+    flown_chunks: int
+    """chunks flown by this call"""
+    flown_steps: int
+    """env steps this call flew"""
+    wall_s: float
+    """seconds the call took"""
+    n_workers: int
+    """processes that flew the chunks (1: this one)"""
+    key: str
+    """the collection's key (:func:`collection_key`)"""
+    directory: str | None
+    """the folder of its chunks, None without a resume directory"""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
 
 
-LAST_STATS = CollectStats()
-"""what the most recent :func:`collect` in this process did"""
+class Collection(NamedTuple):
+    """What :func:`collect` returns: ``episodes, stats = collect(...)``."""
+
+    episodes: list[Episode]
+    """one per goal, in order"""
+    stats: CollectStats
 
 
 def collect(
@@ -272,8 +301,9 @@ def collect(
     keep_failures: bool = False,
     mp_context: str | None = None,
     desc: str = "collect",
-) -> list[Episode]:
-    """Fly ``controller_spec`` on every goal; return one :class:`Episode` per goal, in order.
+) -> Collection:
+    """Fly ``controller_spec`` on every goal; return one :class:`Episode` per goal, in order, and
+    the :class:`CollectStats` of the call.
 
     - ``goals``: ``(G, 3)`` goals (v, mu, chi), each pinned for its episode.
     - ``controller_spec``: see :mod:`gcpo.demos.rollout` (``("pid", "energy")``, ``("policy", path)``).
@@ -285,15 +315,13 @@ def collect(
     - ``keep_failures``: also keep the trajectories of failed episodes (default: outcome only).
     - ``mp_context``: ``"fork"``/``"spawn"``/``"forkserver"``; default ``fork`` for PID
       controllers and ``spawn`` for policies (torch and fork do not mix well).
-
-    The statistics of the call are left in :data:`LAST_STATS`.
     """
     t0 = time.perf_counter()
     spec = check_spec(controller_spec)
     goals = np.asarray(goals, dtype=np.float64).reshape(-1, 3)
     if chunk_size < 1:
         raise ValueError(f"chunk_size={chunk_size} must be >= 1")
-    n_workers = resolve_workers(n_workers)
+    resolve_workers(n_workers)  # refuse a bad value before any work
     env_kwargs = dict(env_kwargs)
     n = len(goals)
     bounds = [(i, s, min(s + chunk_size, n)) for i, s in enumerate(range(0, n, chunk_size))]
@@ -327,54 +355,40 @@ def collect(
     reused = len(results)
     steps = 0
     bar = None
-    workers = min(n_workers, len(todo))
-    pool = None
-    try:
-        if workers > 1:
-            method = mp_context or ("spawn" if spec[0] == "policy" else "fork")
-            if method not in mp.get_all_start_methods():
-                method = "spawn"
-            pool = mp.get_context(method).Pool(workers, initializer=_init_worker, initargs=(spec, env_kwargs))
-        if progress:
-            from tqdm.auto import tqdm
+    if progress:
+        from tqdm.auto import tqdm
 
-            done_goals = sum(len(r["index"]) for r in results.values())
-            bar = tqdm(total=n, initial=done_goals, desc=desc, unit="goal", dynamic_ncols=True)
-        if pool is not None:
-            it: Iterable = pool.imap_unordered(_fly_chunk, todo, chunksize=1)
-        else:
-            if todo:
-                _init_worker(spec, env_kwargs)
-            it = map(_fly_chunk, todo)
-        for i, arrays, n_steps in it:
-            results[i] = arrays
-            steps += n_steps
-            if bar is not None:
-                bar.update(len(arrays["index"]))
-        if pool is not None:
-            pool.close()
-            pool.join()
-            pool = None
+        done_goals = sum(len(r["index"]) for r in results.values())
+        bar = tqdm(total=n, initial=done_goals, desc=desc, unit="goal", dynamic_ncols=True)
+
+    def finished(result: tuple[int, dict[str, np.ndarray], int]) -> None:
+        nonlocal steps
+        i, arrays, n_steps = result
+        results[i] = arrays
+        steps += n_steps
+        if bar is not None:
+            bar.update(len(arrays["index"]))
+
+    try:
+        method = mp_context or ("spawn" if spec[0] == "policy" else "fork")
+        workers = run_in_workers(
+            _fly_chunk, todo, finished, n_workers=n_workers, env_kwargs=env_kwargs, spec=spec, method=method
+        )
     finally:
-        if pool is not None:
-            pool.terminate()
-            pool.join()
         if bar is not None:
             bar.close()
-        _WORKER.clear()
 
     episodes: list[Episode] = []
     for i, _, _ in bounds:
-        episodes.extend(arrays_to_episodes(results[i]))
-    LAST_STATS.clear()
-    LAST_STATS.update(
+        episodes.extend(unpack_episodes(results[i]))
+    stats = CollectStats(
         chunks=len(bounds),
         reused_chunks=reused,
         flown_chunks=len(todo),
         flown_steps=steps,
         wall_s=time.perf_counter() - t0,
-        n_workers=max(workers, 1),
+        n_workers=workers,
         key=key,
         directory=str(directory) if directory is not None else None,
     )
-    return episodes
+    return Collection(episodes, stats)

@@ -32,19 +32,27 @@ A demonstration set is a directory holding two files:
 ``meta.json``
     ``format``/``version``, the ``content_hash`` (:meth:`DemoSet.content_hash`), the array
     dtypes and shapes, the code tables, the :meth:`DemoSet.summary` and free-form ``info``
-    (e.g. the params that produced the set). It is written last; :meth:`DemoSet.load` refuses a
-    set whose arrays do not match its hash.
+    (e.g. the params that produced the set). :meth:`DemoSet.load` refuses a set whose arrays do
+    not match its hash.
 
-:meth:`DemoSet.save` writes into a temporary directory next to the target and renames it into
-place, so an interrupted save never leaves a set that looks complete.
+:meth:`DemoSet.save` writes the folder with :func:`gcpo.files.staged_dir` (a temporary sibling,
+renamed into place), so an interrupted save never leaves a set that looks complete.
+
+The packed layout
+-----------------
+Episodes are packed into arrays one way, here, for the sets and for the chunk files of a
+collection (:mod:`gcpo.demos.collect`): the *trajectory arrays* ``goal``, ``length``,
+``offsets``, ``obs_*`` and ``actions`` above (:func:`pack_trajectories`; :func:`trajectory`
+reads one back) and the *tried record* ``tried_*`` (:func:`pack_tried`). A set adds
+``success``, ``source`` and ``iteration``; a chunk (:func:`pack_episodes`,
+:func:`unpack_episodes`) adds each episode's ``index``, ``seed`` and ``trajectory`` (the row of
+its trajectory, -1 where only the outcome was kept).
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
-import shutil
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,8 +60,17 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from gcpo.demos.rollout import REASON_CODE, REASONS, Episode
-from gcpo.files import InputError, MissingInputError, atomic_write, json_text, one_line, read_json, zip_entry
+from gcpo.demos.rollout import REASON_CODE, REASONS, Episode, empty_trajectory
+from gcpo.files import (
+    InputError,
+    MissingInputError,
+    atomic_write,
+    one_line,
+    read_json,
+    staged_dir,
+    write_json,
+    zip_entry,
+)
 from gcpo.quality import control_smoothness  # noqa: F401  (re-exported: I_s of demos and policies alike)
 
 FORMAT = "gcpo-demoset"
@@ -223,22 +240,24 @@ class DemoSet:
         episodes: Sequence[Episode],
         *,
         source: str = "pid",
-        iteration: int = 0,
+        iteration: int | Sequence[int] = 0,
         meta: Mapping[str, Any] | None = None,
     ) -> "DemoSet":
-        """Successful episodes become demonstrations; every episode becomes a tried row."""
+        """Successful episodes become demonstrations; every episode becomes a tried row.
+
+        ``iteration`` is the refinement iteration of every demonstration, or one per episode.
+        """
         if source not in SOURCE_CODE:
             raise ValueError(f"source={source!r} is unknown; allowed: {list(SOURCES)}")
-        wins = [e for e in episodes if e.success]
-        for e in wins:
+        its = [int(iteration)] * len(episodes) if np.ndim(iteration) == 0 else [int(k) for k in iteration]
+        if len(its) != len(episodes):
+            raise ValueError(f"{len(its)} iterations for {len(episodes)} episodes")
+        wins = [(e, k) for e, k in zip(episodes, its) if e.success]
+        for e, _ in wins:
             if not e.has_trajectory or e.length < 1:
                 raise ValueError(f"successful episode {e.index} (goal {e.goal.tolist()}) has no stored trajectory")
-        return cls(**_pack(wins, [SOURCE_CODE[source]] * len(wins), [iteration] * len(wins)),
-                   tried_goal=np.array([e.goal for e in episodes]).reshape(-1, 3),
-                   tried_success=np.array([e.success for e in episodes], bool),
-                   tried_length=np.array([e.length for e in episodes], np.int64),
-                   tried_reason=np.array([REASON_CODE[e.reason] for e in episodes], np.int8),
-                   meta=meta or {})  # fmt: skip
+        return cls(**_demo_arrays([e for e, _ in wins], [SOURCE_CODE[source]] * len(wins), [k for _, k in wins]),
+                   **pack_tried(episodes), meta=meta or {})  # fmt: skip
 
     # ------------------------------------------------------------------ access
     @property
@@ -249,10 +268,10 @@ class DemoSet:
         return self.n_trajectories
 
     def obs_slice(self, i: int) -> slice:
-        return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
+        return _obs_slice(self.offsets, i)
 
     def act_slice(self, i: int) -> slice:
-        return slice(int(self.offsets[i]) - i, int(self.offsets[i + 1]) - i - 1)
+        return _act_slice(self.offsets, i)
 
     def obs(self, i: int) -> dict[str, np.ndarray]:
         """Trajectory ``i``'s dict observations, each ``(T_i + 1, .)``."""
@@ -269,11 +288,8 @@ class DemoSet:
 
     def episode(self, i: int) -> Episode:
         """Trajectory ``i`` as an :class:`Episode` record."""
-        o = self.obs(i)
         return Episode(index=i, seed=-1, goal=self.goal[i].copy(), success=bool(self.success[i]),
-                       length=int(self.length[i]), reason="success", observation=o["observation"],
-                       achieved_goal=o["achieved_goal"], desired_goal=o["desired_goal"],
-                       actions=self.acts(i))  # fmt: skip
+                       length=int(self.length[i]), reason="success", **trajectory(self.arrays(), i))  # fmt: skip
 
     def _tried(self) -> dict[str, np.ndarray]:
         return {name: getattr(self, name) for name in ARRAY_NAMES if name.startswith("tried_")}
@@ -312,7 +328,7 @@ class DemoSet:
         if idx.size and (idx.min() < 0 or idx.max() >= self.n_trajectories):
             raise IndexError(f"indices must lie in [0, {self.n_trajectories}), got {idx.min()}..{idx.max()}")
         eps = [self.episode(int(i)) for i in idx]
-        return DemoSet(**_pack(eps, self.source[idx], self.iteration[idx]), **self._tried(), meta=self.meta)
+        return DemoSet(**_demo_arrays(eps, self.source[idx], self.iteration[idx]), **self._tried(), meta=self.meta)
 
     def fraction(self, frac: float, rng: np.random.Generator | int) -> "DemoSet":
         """A random ``frac`` of the trajectories (at least one), in their original order.
@@ -379,49 +395,28 @@ class DemoSet:
                 g, ln, rs = rows[k]
                 tg.append(g), ts.append(False), tl.append(ln), tr.append(rs)
         merged = DemoSet(
-            **_pack(eps, src, it),
+            **_demo_arrays(eps, src, it),
             tried_goal=np.array(tg).reshape(-1, 3), tried_success=np.array(ts, bool),
             tried_length=np.array(tl, np.int64), tried_reason=np.array(tr, np.int8), meta=self.meta,
         )  # fmt: skip
         return merged, {"added": added, "replaced": replaced, "kept": kept}
-
-    def merge_episodes(
-        self, episodes: Sequence[Episode], *, source: str = "policy", iteration: int = 0
-    ) -> tuple["DemoSet", dict[str, int]]:
-        """:meth:`merge` the successful ``episodes`` (e.g. a policy rolled out on every grid goal).
-
-        This is one IRPO refinement step: a goal's demonstration is replaced by a shorter
-        successful rollout, or the rollout is added where the goal had none.
-        """
-        return self.merge(DemoSet.from_episodes([e for e in episodes if e.success], source=source, iteration=iteration))
 
     def with_meta(self, **info: Any) -> "DemoSet":
         """The same arrays with ``meta`` updated."""
         return DemoSet(**self.arrays(), meta={**self.meta, **info})
 
     # ------------------------------------------------------------------ learning views
-    def to_trajectories(self, *, with_rewards: bool = False) -> list:
-        """imitation trajectories: ``obs`` = :func:`encode_observation` ``(T+1, 19)``, ``acts (T, 4)``.
-
-        With ``with_rewards``, ``TrajectoryWithRew`` with the env's reward of a successful episode
-        (-1 per step, 0 on the last).
-        """
-        from imitation.data.types import Trajectory, TrajectoryWithRew
+    def to_trajectories(self) -> list:
+        """imitation trajectories: ``obs`` = :func:`encode_observation` ``(T+1, 19)``, ``acts (T, 4)``."""
+        from imitation.data.types import Trajectory
 
         from gcpo.envs.encoding import encode_observation
 
         feats = encode_observation({"observation": self.obs_observation, "desired_goal": self.obs_desired_goal})
-        out = []
-        for i in range(self.n_trajectories):
-            obs = feats[self.obs_slice(i)]
-            acts = np.array(self.acts(i))
-            if with_rewards:
-                rews = -np.ones(len(acts), np.float32)
-                rews[-1] = 0.0
-                out.append(TrajectoryWithRew(obs=obs, acts=acts, infos=None, terminal=True, rews=rews))
-            else:
-                out.append(Trajectory(obs=obs, acts=acts, infos=None, terminal=True))
-        return out
+        return [
+            Trajectory(obs=feats[self.obs_slice(i)], acts=np.array(self.acts(i)), infos=None, terminal=True)
+            for i in range(self.n_trajectories)
+        ]
 
     def to_transitions(self):
         """All trajectories flattened into imitation ``Transitions`` (for BC)."""
@@ -457,38 +452,21 @@ class DemoSet:
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | Path) -> Path:
-        """Write the set to directory ``path`` atomically (temp dir next to it, then rename)."""
+        """Write the set to directory ``path`` atomically (:func:`gcpo.files.staged_dir`)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        for stale in path.parent.glob(f".{path.name}.tmp-*"):  # left by a killed save
-            shutil.rmtree(stale, ignore_errors=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
-        try:
-            write_npz(tmp / "demos.npz", self.arrays())
-            meta = {
-                "format": FORMAT,
-                "version": VERSION,
-                "content_hash": self.content_hash(),
-                "arrays": {k: {"dtype": v.dtype.str, "shape": list(v.shape)} for k, v in self.arrays().items()},
-                "codes": {"source": list(SOURCES), "tried_reason": list(REASONS)},
-                "summary": self.summary(),
-                "info": self.meta,
-            }
-            with open(tmp / "meta.json", "w") as fh:
-                fh.write(json_text(meta))
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.chmod(tmp, 0o755)
-            if path.exists():
-                old = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-old-", dir=path.parent))
-                os.replace(path, old / path.name)
-                os.replace(tmp, path)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(tmp, path)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+        arrays = self.arrays()
+        meta = {
+            "format": FORMAT,
+            "version": VERSION,
+            "content_hash": self.content_hash(),
+            "arrays": {k: {"dtype": v.dtype.str, "shape": list(v.shape)} for k, v in arrays.items()},
+            "codes": {"source": list(SOURCES), "tried_reason": list(REASONS)},
+            "summary": self.summary(),
+            "info": self.meta,
+        }
+        with staged_dir(path) as tmp:
+            write_npz(tmp / "demos.npz", arrays)
+            write_json(tmp / "meta.json", meta)
         return path
 
     @classmethod
@@ -563,8 +541,18 @@ def _read_arrays(npz_path: Path) -> dict[str, np.ndarray]:
     return arrays
 
 
-# ---------------------------------------------------------------------------- helpers
-def _pack(episodes: Sequence[Episode], source: Sequence[int], iteration: Sequence[int]) -> dict[str, np.ndarray]:
+# ---------------------------------------------------------------------------- the packed layout
+def _obs_slice(offsets: np.ndarray, i: int) -> slice:
+    return slice(int(offsets[i]), int(offsets[i + 1]))
+
+
+def _act_slice(offsets: np.ndarray, i: int) -> slice:
+    return slice(int(offsets[i]) - i, int(offsets[i + 1]) - i - 1)
+
+
+def pack_trajectories(episodes: Sequence[Episode]) -> dict[str, np.ndarray]:
+    """The trajectory arrays (``goal``, ``length``, ``offsets``, ``obs_*``, ``actions``) of
+    episodes that each hold their trajectory (:attr:`Episode.has_trajectory`), in order."""
     n = len(episodes)
     lengths = np.array([e.length for e in episodes], np.int64)
     offsets = np.zeros(n + 1, np.int64)
@@ -576,9 +564,6 @@ def _pack(episodes: Sequence[Episode], source: Sequence[int], iteration: Sequenc
     return {
         "goal": np.array([e.goal for e in episodes], np.float64).reshape(n, 3),
         "length": lengths,
-        "success": np.ones(n, bool),
-        "source": np.asarray(source, np.int8).reshape(n),
-        "iteration": np.asarray(iteration, np.int64).reshape(n),
         "offsets": offsets,
         "obs_observation": cat("observation", 8),
         "obs_achieved_goal": cat("achieved_goal", 3),
@@ -587,4 +572,72 @@ def _pack(episodes: Sequence[Episode], source: Sequence[int], iteration: Sequenc
     }
 
 
+def trajectory(arrays: Mapping[str, np.ndarray], i: int) -> dict[str, np.ndarray]:
+    """Trajectory ``i`` of packed trajectory arrays: the :class:`Episode` fields ``observation``,
+    ``achieved_goal``, ``desired_goal`` ``(T_i + 1, .)`` and ``actions`` ``(T_i, 4)`` (views)."""
+    s, a = _obs_slice(arrays["offsets"], i), _act_slice(arrays["offsets"], i)
+    return {
+        "observation": arrays["obs_observation"][s],
+        "achieved_goal": arrays["obs_achieved_goal"][s],
+        "desired_goal": arrays["obs_desired_goal"][s],
+        "actions": arrays["actions"][a],
+    }
 
+
+def pack_tried(episodes: Sequence[Episode]) -> dict[str, np.ndarray]:
+    """The tried record (``tried_goal``, ``tried_success``, ``tried_length``, ``tried_reason``)
+    of episodes: one row each, in order."""
+    return {
+        "tried_goal": np.array([e.goal for e in episodes]).reshape(-1, 3),
+        "tried_success": np.array([e.success for e in episodes], bool),
+        "tried_length": np.array([e.length for e in episodes], np.int64),
+        "tried_reason": np.array([REASON_CODE[e.reason] for e in episodes], np.int8),
+    }
+
+
+def pack_episodes(episodes: Sequence[Episode]) -> dict[str, np.ndarray]:
+    """Episodes as arrays (a collection's chunk file): each one's ``index`` and ``seed``, the
+    tried record, and the trajectory arrays of those that kept theirs (``trajectory``: the row
+    of each episode's trajectory, -1 for an outcome only). :func:`unpack_episodes` inverts it."""
+    kept = [e for e in episodes if e.has_trajectory]
+    rows, j = [], 0
+    for e in episodes:
+        rows.append(j if e.has_trajectory else -1)
+        j += e.has_trajectory
+    return {
+        "index": np.array([e.index for e in episodes], np.int64),
+        "seed": np.array([e.seed for e in episodes], np.int64),
+        "trajectory": np.array(rows, np.int64),
+        **pack_tried(episodes),
+        **pack_trajectories(kept),
+    }
+
+
+def unpack_episodes(arrays: Mapping[str, np.ndarray]) -> list[Episode]:
+    """The episodes :func:`pack_episodes` packed (trajectories are views into ``arrays``)."""
+    out = []
+    for k in range(len(arrays["index"])):
+        j = int(arrays["trajectory"][k])
+        out.append(
+            Episode(
+                index=int(arrays["index"][k]),
+                seed=int(arrays["seed"][k]),
+                goal=np.array(arrays["tried_goal"][k], np.float64),
+                success=bool(arrays["tried_success"][k]),
+                length=int(arrays["tried_length"][k]),
+                reason=REASONS[int(arrays["tried_reason"][k])],
+                **(trajectory(arrays, j) if j >= 0 else empty_trajectory()),
+            )
+        )
+    return out
+
+
+def _demo_arrays(episodes: Sequence[Episode], source: Sequence[int], iteration: Sequence[int]) -> dict[str, np.ndarray]:
+    """The trajectory arrays of a set's demonstrations with their ``success``, ``source`` and ``iteration``."""
+    n = len(episodes)
+    return {
+        **pack_trajectories(episodes),
+        "success": np.ones(n, bool),
+        "source": np.asarray(source, np.int8).reshape(n),
+        "iteration": np.asarray(iteration, np.int64).reshape(n),
+    }

@@ -14,15 +14,15 @@ that is longer (:meth:`gcpo.demos.dataset.DemoSet.merge`).
 
 from __future__ import annotations
 
-import multiprocessing as mp
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping
 
 import numpy as np
 
-from gcpo.demos.dataset import SOURCE_CODE, DemoSet, _pack
-from gcpo.demos.rollout import REASON_CODE, Episode, episode_seed, make_env, replay_actions
+from gcpo.demos.collect import WORKER, run_in_workers
+from gcpo.demos.dataset import DemoSet
+from gcpo.demos.rollout import Episode, episode_seed, replay_actions
 from gcpo.envs.goals import get_goal_space
 
 LATERAL_CHANNELS: tuple[int, ...] = (0, 2)
@@ -66,16 +66,10 @@ class MirrorStats:
         return asdict(self)
 
 
-_WORKER: dict[str, Any] = {}
-
-
-def _init(env_kwargs: Mapping[str, Any]) -> None:
-    _WORKER["env"] = make_env(env_kwargs)
-
-
-def _replay(task: tuple) -> list[Episode]:
-    env = _WORKER["env"]
-    return [replay_actions(env, g, a, seed=s, index=i) for i, s, g, a in task]
+def _replay(task: tuple) -> tuple[int, list[Episode]]:
+    k, items = task
+    env = WORKER["env"]
+    return k, [replay_actions(env, g, a, seed=s, index=i) for i, s, g, a in items]
 
 
 def replay_mirrored(
@@ -92,22 +86,13 @@ def replay_mirrored(
     Trajectory ``i`` is replayed with env seed ``episode_seed(seed, i)``, so the result does not
     depend on ``n_workers``.
     """
-    from gcpo.demos.collect import resolve_workers
-
     items = [
         (i, episode_seed(seed, i), mirror_goal(demos.goal[i]), mirror_actions(demos.acts(i))) for i in indices
     ]
-    tasks = [items[s : s + chunk_size] for s in range(0, len(items), chunk_size)]
-    workers = min(resolve_workers(n_workers), len(tasks))
-    if workers <= 1:
-        _init(env_kwargs)
-        try:
-            return [e for t in tasks for e in _replay(t)]
-        finally:
-            _WORKER.clear()
-    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-    with mp.get_context(method).Pool(workers, initializer=_init, initargs=(dict(env_kwargs),)) as pool:
-        return [e for chunk in pool.map(_replay, tasks, chunksize=1) for e in chunk]
+    tasks = list(enumerate(items[s : s + chunk_size] for s in range(0, len(items), chunk_size)))
+    done: dict[int, list[Episode]] = {}
+    run_in_workers(_replay, tasks, lambda r: done.update([r]), n_workers=n_workers, env_kwargs=env_kwargs)
+    return [e for k in range(len(tasks)) for e in done[k]]
 
 
 def mirror_demos(
@@ -133,13 +118,7 @@ def mirror_demos(
     wins = [(i, e) for i, e in zip(cand, eps) if e.success]
     fails = Counter(e.reason for e in eps if not e.success)
     won = [e for _, e in wins]
-    mirrored = DemoSet(
-        **_pack(won, [SOURCE_CODE["mirror"]] * len(won), [int(demos.iteration[i]) for i, _ in wins]),
-        tried_goal=np.array([e.goal for e in won]).reshape(-1, 3),
-        tried_success=np.ones(len(won), bool),
-        tried_length=np.array([e.length for e in won], np.int64),
-        tried_reason=np.full(len(won), REASON_CODE["success"], np.int8),
-    )
+    mirrored = DemoSet.from_episodes(won, source="mirror", iteration=[int(demos.iteration[i]) for i, _ in wins])
     merged, counts = demos.merge(mirrored)
     stats = MirrorStats(
         candidates=len(cand),

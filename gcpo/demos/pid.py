@@ -8,8 +8,8 @@ their trajectories one to one. They are deterministic: the same goal and the sam
 give the same actions. Their only memory is their integrators and mode flags, cleared by
 :meth:`Demonstrator.reset`.
 
-What the F-16's fly-by-wire makes of the commands (measured on JSBSim 1.3.3 at the env's start
-condition, see ``REFERENCE.md``):
+The response of the F-16's fly-by-wire to the commands that the controllers assume (at the
+env's start condition; the constants and tables below encode it):
 
 - aileron: a roll-rate command, ``+-1`` ~ ``+-180`` deg/s (less near Mach 1); the controllers
   send ``p_cmd / 180``.
@@ -21,7 +21,7 @@ condition, see ``REFERENCE.md``):
   ~14 deg/s at 250 m/s); above ~300 m/s the g limit binds.
 - throttle: ``0.5`` full military power (~10.5 klb), ``1.0`` full afterburner (~21 klb, a
   thrust-to-weight ratio of about 1 for the 9.4 t aircraft); :func:`thrust_ratio` and
-  :func:`throttle_for_thrust_ratio` use the measured thrust curve.
+  :func:`throttle_for_thrust_ratio` interpolate the thrust table.
 
 Two demonstrators (:data:`DEMONSTRATORS`, built by :func:`make_demonstrator`):
 
@@ -44,8 +44,8 @@ Two demonstrators (:data:`DEMONSTRATORS`, built by :func:`make_demonstrator`):
     limits): it is frozen while its loop's output is saturated (throttle at 0 or 1, flight-path
     rate at ``mu_rate_max`` or elevator at the FCS's limit, bank at ``phi_max``) in the direction
     its error would push it further, and its contribution is bounded by the loop's output range.
-    It reaches all easy goals and about 40 % of the hard ones: it fails on energy, not on
-    steering (steep climbs run out of speed, slow steep dives overspeed into the ground).
+    It has no energy management: each loop acts on its own error, so a steep climb can run out
+    of speed and a slow steep dive overspeed (what ``energy`` plans for).
 
 ``energy`` (:class:`EnergyPID`, gains :class:`EnergyGains`)
     Lift-vector steering straight at the goal direction, plus energy management.
@@ -88,8 +88,8 @@ Two demonstrators (:data:`DEMONSTRATORS`, built by :func:`make_demonstrator`):
        speed error: the manoeuvre is committed to, not undone by a small misprediction.
        Below ``v_safe`` it never climbs.
 
-    Rudder 0, as in ``classic``. On 1000 uniform hard goals it reaches >= 99 % with NMR success
-    in about 130 steps on average (see the package README for the measurement).
+    Rudder 0, as in ``classic``. (``benchmarks/pid_success.py`` measures how many goals each
+    demonstrator reaches, and in how many steps.)
 
 Typical use (``classic`` takes the env's trimmed throttle; ``energy`` uses its thrust model)::
 
@@ -114,7 +114,7 @@ import numpy as np
 from gcpo.envs.props import ACTION_HIGH, ACTION_LOW
 
 DEMONSTRATORS: tuple[str, ...] = ("classic", "energy")
-"""the names :func:`make_demonstrator` knows"""
+"""the names :func:`make_demonstrator` knows (the one list of them: ``gcpo.config`` reads it)"""
 
 TRIM_THROTTLE = 0.366
 """throttle that holds the env's start condition (5000 m, 200 m/s, level), as ``do_trim`` finds it"""
@@ -130,7 +130,7 @@ ELEVATOR_MAX = 0.51
 _R = math.pi / 180.0
 _D = 180.0 / math.pi
 
-# measured thrust [klb] against throttle command at 5000 m, ~200 m/s; the aircraft's weight
+# thrust [klb] against throttle command at 5000 m, ~200 m/s; the aircraft's weight
 _THR_TABLE = (0.0, 0.1, 0.2, 0.3, 0.366, 0.45, 0.5, 0.6, 0.8, 1.0)
 _THRUST_KLB = (-0.55, -0.12, 1.16, 3.31, 5.24, 8.34, 10.56, 12.55, 16.57, 20.62)
 _WEIGHT_KLB = 20.63
@@ -139,7 +139,7 @@ _WEIGHT_KLB = 20.63
 def elevator_for_pitch_rate(q_deg: float) -> float:
     """Elevator command that makes the F-16's FCS hold the pitch rate ``q_deg`` [deg/s].
 
-    The inverse of the measured steady response ``q = 10 deg/s * |e|^0.75 * sign(-e)``
+    The inverse of the steady response ``q = 10 deg/s * |e|^0.75 * sign(-e)``
     (negative elevator pulls), clipped to [:data:`ELEVATOR_MIN`, :data:`ELEVATOR_MAX`].
     """
     e = -math.copysign((min(abs(q_deg), 20.0) / 10.0) ** (4.0 / 3.0), q_deg)
@@ -147,7 +147,7 @@ def elevator_for_pitch_rate(q_deg: float) -> float:
 
 
 def thrust_ratio(throttle: float) -> float:
-    """Thrust-to-weight ratio of the F-16 at ``throttle`` (measured at 5000 m, ~200 m/s)."""
+    """Thrust-to-weight ratio of the F-16 at ``throttle`` (the thrust table, at 5000 m, ~200 m/s)."""
     return float(np.interp(throttle, _THR_TABLE, _THRUST_KLB)) / _WEIGHT_KLB
 
 

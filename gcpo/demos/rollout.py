@@ -7,14 +7,19 @@ better built where it runs):
 | spec | controller |
 |------|------------|
 | ``("pid", name)`` or ``("pid", name, kwargs)`` | ``gcpo.demos.pid.make_demonstrator(name, **kwargs)`` |
-| ``("policy", path)`` | a saved SB3 policy, acting deterministically on :func:`encode_observation` |
+| ``("policy", path)`` | a saved policy acting deterministically: ``("import", POLICY_CONTROLLER, {"path": path})`` |
 | ``("import", "module:factory", kwargs)`` | ``factory(**kwargs)``, anything with ``reset``/``act`` |
+
+A policy controller belongs to the learners' layer (:class:`gcpo.rl.policies.PolicyController`),
+which sits above this one: :func:`make_controller` imports it by the name in
+:data:`POLICY_CONTROLLER` when a ``("policy", path)`` spec is built, and this module never imports
+it otherwise.
 
 A controller has ``reset(goal: np.ndarray) -> None`` (called after every env reset, with the
 pinned goal) and ``act(obs: dict) -> np.ndarray`` (4 commands). Actions are clipped to the
-env's action box and cast to float32 *before* they are applied, so the stored actions are exactly
-the ones the simulator saw and every stored trajectory replays bit-identically
-(:func:`replay_actions`).
+env's action box and cast to float32 *before* they are applied (:func:`applied_action`), so the
+stored actions are exactly the ones the simulator saw and every stored trajectory replays
+bit-identically (:func:`replay_actions`).
 
 Each episode is seeded from ``(seed, goal index)`` only (:func:`episode_seed`), so a goal's
 episode never depends on which worker or chunk flies it.
@@ -24,7 +29,6 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Mapping, Protocol, Sequence
 
 import numpy as np
@@ -40,6 +44,9 @@ REASON_CODE: dict[str, int] = {r: i for i, r in enumerate(REASONS)}
 
 ControllerSpec = tuple
 """``("pid", name[, kwargs])``, ``("policy", path)`` or ``("import", "module:factory"[, kwargs])``"""
+
+POLICY_CONTROLLER = "gcpo.rl.policies:PolicyController"
+"""the factory of a ``("policy", path)`` spec, called as ``factory(path=path)``"""
 
 _ACT_LOW32 = np.asarray(ACTION_LOW, dtype=np.float32)
 _ACT_HIGH32 = np.asarray(ACTION_HIGH, dtype=np.float32)
@@ -96,102 +103,27 @@ def episode_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1, np.uint32)[0])
 
 
-def clip_action(action: np.ndarray) -> np.ndarray:
-    """A controller's output as the float32 action the env applies (clipped to the box)."""
+def clip_actions(
+    actions: np.ndarray, low: np.ndarray = _ACT_LOW32, high: np.ndarray = _ACT_HIGH32, *, dtype: Any = np.float32
+) -> np.ndarray:
+    """``(..., 4)`` actions as ``dtype`` (float32 unless told), clipped into the box
+    ``[low, high]`` (default: the env's action box)."""
+    a = np.minimum(np.maximum(np.asarray(actions, dtype=dtype), low), high)
+    return a.astype(dtype, copy=False)
+
+
+def applied_action(action: np.ndarray) -> np.ndarray:
+    """A controller's output as the float32 action the env applies (:func:`clip_actions`);
+    ``ValueError`` unless it is 4 finite numbers."""
     a = np.asarray(action, dtype=np.float32).reshape(-1)
     if a.shape != (4,):
         raise ValueError(f"a controller must return 4 commands, got shape {a.shape}")
     if not np.isfinite(a).all():
         raise ValueError(f"a controller returned a non-finite action {a.tolist()}")
-    return np.minimum(np.maximum(a, _ACT_LOW32), _ACT_HIGH32)
+    return clip_actions(a)
 
 
 # ---------------------------------------------------------------------------- controllers
-class PolicyController:
-    """A saved SB3 ``ActorCriticPolicy`` acting deterministically on the encoded observation.
-
-    ``path`` is either an SB3 algorithm zip (``model.save(...)``; the policy class and its kwargs
-    are read from the zip, so a PPO subclass works too), a ``policy.save(...)`` file, or a whole
-    pickled policy (``torch.save(policy, path)``, as imitation's ``save_policy`` writes). The
-    forward pass runs on one observation at a time: the action of a state never depends on what
-    else is in a batch, so results are the same however goals are split across workers.
-    """
-
-    def __init__(self, path: str | Path) -> None:
-        import torch as th
-
-        th.set_num_threads(1)
-        self._th = th
-        self.path = str(path)
-        self.policy = load_policy(self.path)
-        self.policy.set_training_mode(False)
-        from gcpo.rl.policies import deterministic_actor
-
-        # the distribution's mode is its mean: skip building it (~35 % faster)
-        self._actor = deterministic_actor(self.policy)
-
-    def reset(self, goal: np.ndarray) -> None:  # a policy is stateless
-        pass
-
-    def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
-        from gcpo.envs.encoding import encode_observation
-
-        th = self._th
-        x = th.as_tensor(encode_observation(obs)[None, :])
-        with th.no_grad():
-            if self._actor is not None:
-                a = self._actor(x)
-            else:
-                a = self.policy._predict(x, deterministic=True)
-        a = a.cpu().numpy().reshape(-1)
-        if getattr(self.policy, "squash_output", False):
-            a = self.policy.unscale_action(a)
-        return a
-
-
-def load_policy(path: str | Path):
-    """Load an SB3 policy on the CPU from an algorithm zip, a ``policy.save`` file or a pickle.
-
-    The checks are :mod:`gcpo.rl.policies`' (a missing or unreadable file, or one that holds no
-    policy, is a :class:`gcpo.files.InputError` naming ``path``): a ``.zip`` must pass
-    :func:`~gcpo.rl.policies.check_sb3_zip`; any other file is read by
-    :func:`~gcpo.rl.policies.read_policy_file` and is either a pickled SB3 policy or a
-    ``policy.save`` dict, loaded as :func:`gcpo.rl.policies.load_policy` loads it.
-    """
-    from stable_baselines3.common.policies import BasePolicy
-
-    from gcpo.files import InputError, one_line
-    from gcpo.rl.policies import check_sb3_zip, policy_from_saved, read_policy_file
-
-    p = Path(path)
-    if p.suffix == ".zip":
-        from stable_baselines3.common.save_util import load_from_zip_file
-
-        check_sb3_zip(p)
-        try:
-            data, params, _ = load_from_zip_file(p, device="cpu")
-        except Exception as e:
-            raise InputError(f"{p} is an SB3 model zip that cannot be read: {type(e).__name__}: {one_line(e)}") from e
-        if data is None or params is None or "policy" not in params or "policy_class" not in data:
-            raise InputError(f"{p} is not an SB3 model zip with a policy")
-        policy_cls = data["policy_class"]
-        try:
-            policy = policy_cls(
-                observation_space=data["observation_space"],
-                action_space=data["action_space"],
-                lr_schedule=lambda _: 0.0,
-                **(data.get("policy_kwargs") or {}),
-            )
-            policy.load_state_dict(params["policy"])
-        except Exception as e:
-            raise InputError(f"{p} holds a policy that cannot be rebuilt: {type(e).__name__}: {one_line(e)}") from e
-        return policy.to("cpu")
-    obj = read_policy_file(p, "cpu")
-    if isinstance(obj, BasePolicy):
-        return obj.to("cpu")
-    return policy_from_saved(obj, p, "cpu")
-
-
 def check_spec(spec: ControllerSpec) -> ControllerSpec:
     """Validate a controller spec's shape (not that its target exists); return it as a tuple."""
     if not isinstance(spec, (tuple, list)) or not spec or not isinstance(spec[0], str):
@@ -220,8 +152,10 @@ def make_controller(spec: ControllerSpec) -> Controller:
 
         return make_demonstrator(spec[1], **kwargs)
     if kind == "policy":
-        return PolicyController(spec[1])
-    module, _, attr = spec[1].partition(":")
+        target, kwargs = POLICY_CONTROLLER, {"path": spec[1]}
+    else:
+        target = spec[1]
+    module, _, attr = target.partition(":")
     factory = getattr(importlib.import_module(module), attr)
     return factory(**kwargs)
 
@@ -232,17 +166,26 @@ def make_env(env_kwargs: Mapping[str, Any]) -> VelocityVectorControlEnv:
 
 
 # ---------------------------------------------------------------------------- episodes
+def empty_trajectory() -> dict[str, np.ndarray]:
+    """The trajectory fields of an :class:`Episode` that keeps only its outcome (0 rows each)."""
+    return {
+        "observation": np.zeros((0, 8), np.float32),
+        "achieved_goal": np.zeros((0, 3), np.float32),
+        "desired_goal": np.zeros((0, 3), np.float32),
+        "actions": np.zeros((0, 4), np.float32),
+    }
+
+
 def _episode(index, seed, goal, success, length, reason, obs_rows, act_rows, keep) -> Episode:
     if keep:
-        observation = np.stack([o["observation"] for o in obs_rows]).astype(np.float32, copy=False)
-        achieved = np.stack([o["achieved_goal"] for o in obs_rows]).astype(np.float32, copy=False)
-        desired = np.stack([o["desired_goal"] for o in obs_rows]).astype(np.float32, copy=False)
-        actions = np.stack(act_rows).astype(np.float32, copy=False) if act_rows else np.zeros((0, 4), np.float32)
+        traj = {
+            "observation": np.stack([o["observation"] for o in obs_rows]).astype(np.float32, copy=False),
+            "achieved_goal": np.stack([o["achieved_goal"] for o in obs_rows]).astype(np.float32, copy=False),
+            "desired_goal": np.stack([o["desired_goal"] for o in obs_rows]).astype(np.float32, copy=False),
+            "actions": np.stack(act_rows).astype(np.float32, copy=False) if act_rows else np.zeros((0, 4), np.float32),
+        }
     else:
-        observation = np.zeros((0, 8), np.float32)
-        achieved = np.zeros((0, 3), np.float32)
-        desired = np.zeros((0, 3), np.float32)
-        actions = np.zeros((0, 4), np.float32)
+        traj = empty_trajectory()
     return Episode(
         index=int(index),
         seed=int(seed),
@@ -250,10 +193,7 @@ def _episode(index, seed, goal, success, length, reason, obs_rows, act_rows, kee
         success=bool(success),
         length=int(length),
         reason=str(reason),
-        observation=observation,
-        achieved_goal=achieved,
-        desired_goal=desired,
-        actions=actions,
+        **traj,
     )
 
 
@@ -277,7 +217,7 @@ def run_episode(
     obs_rows = [_copy_obs(obs)]
     act_rows: list[np.ndarray] = []
     while True:
-        a = clip_action(controller.act(obs))
+        a = applied_action(controller.act(obs))
         obs, _, terminated, truncated, info = env.step(a)
         act_rows.append(a)
         obs_rows.append(_copy_obs(obs))
@@ -303,7 +243,7 @@ def replay_actions(
     act_rows: list[np.ndarray] = []
     reason = "actions_exhausted"
     for a in actions:
-        a = clip_action(a)
+        a = applied_action(a)
         obs, _, terminated, truncated, info = env.step(a)
         act_rows.append(a)
         obs_rows.append(_copy_obs(obs))

@@ -15,11 +15,12 @@ from gcpo.envs.sim import InitialCondition, JSBSimF16, Simulator
 from gcpo.envs.vvc_env import RECENT_GOALS_KEY, REWARD_TYPES, TERMINATION_REASONS, VelocityVectorControlEnv
 
 ENV_IDS: list[str] = []
-"""the registered gymnasium ids, ``gcpo/VVC-{Easy,Medium,Hard}-{MR,NMR}-v0``"""
+"""the registered gymnasium ids, ``gcpo/VVC-{Easy,Medium,Hard}-{MR,NMR}-v1`` (the version history
+is in :class:`VelocityVectorControlEnv`'s docstring; v0 is not registered: that env no longer exists)"""
 
 for _space in ("easy", "medium", "hard"):
     for _reward in REWARD_TYPES:
-        _id = f"gcpo/VVC-{_space.capitalize()}-{_reward}-v0"
+        _id = f"gcpo/VVC-{_space.capitalize()}-{_reward}-v1"
         ENV_IDS.append(_id)
         if _id not in registry:
             register(

@@ -1,9 +1,8 @@
 """The policy's view of a VVC observation: a flat, normalised feature vector.
 
 The env's ``Dict`` observation is in physical units. Policies (BC, PPO) see instead the 19
-features below, all O(1), with angles as sin/cos and the goal errors given explicitly (the
-encoding a feasibility study on this machine found to work). The same function encodes stored
-demonstrations, so BC and PPO see identical inputs.
+features below, all O(1), with angles as sin/cos and the goal errors given explicitly. The
+same function encodes stored demonstrations, so BC and PPO see identical inputs.
 
 | index | feature |
 |-------|---------|

@@ -63,10 +63,6 @@ class GoalSpace:
         size = (3,) if n is None else (n, 3)
         return rng.uniform(self.low_array, self.high_array, size=size)
 
-    def clip(self, goal: np.ndarray) -> np.ndarray:
-        """Clip goals into the box."""
-        return np.clip(np.asarray(goal, dtype=np.float64), self.low_array, self.high_array)
-
 
 GOAL_SPACES: dict[str, GoalSpace] = {
     # the paper's Table 5a

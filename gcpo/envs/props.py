@@ -53,8 +53,6 @@ STATE_PROPS: tuple[Prop, ...] = (
     ALTITUDE,
 )
 """the ``observation`` vector, in order"""
-STATE_NAMES: tuple[str, ...] = ("phi", "theta", "psi", "v", "mu", "chi", "p", "h")
-STATE_INDEX: dict[str, int] = {n: i for i, n in enumerate(STATE_NAMES)}
 
 # --- actions: normalised commands into the F-16's own flight-control system ---
 AILERON = Prop("fcs/aileron-cmd-norm", "aileron command (+-1 ~ +-pi rad/s roll rate)", -1.0, 1.0)
@@ -69,7 +67,6 @@ THROTTLE = Prop(
     "fcs/throttle-cmd-norm", "throttle command (0.5 = full military power, 1 = full afterburner)", 0.0, 1.0
 )
 ACTION_PROPS: tuple[Prop, ...] = (AILERON, ELEVATOR, RUDDER, THROTTLE)
-ACTION_NAMES: tuple[str, ...] = ("aileron", "elevator", "rudder", "throttle")
 
 STATE_LOW = np.array([p.low for p in STATE_PROPS], dtype=np.float32)
 STATE_HIGH = np.array([p.high for p in STATE_PROPS], dtype=np.float32)

@@ -5,9 +5,9 @@ attitude and the trimmed commands) becomes the simulator's initial condition, an
 the first one included, restores it: ``reset_to_initial_conditions`` with that condition, the
 trimmed commands, the engine restarted, and ten initialisation passes in JSBSim's trim mode
 (what the trim's last iteration does, so the flight-control filters and the engine start
-settled). A reset costs ~0.6 ms instead of the ~13 ms of a trim, and every episode of every
-simulator starts from the bit-identical state. Property reads and writes go through cached
-``FGPropertyNode`` handles rather than string lookups.
+settled). A reset runs no trim, and every episode of every simulator starts from the
+bit-identical state. Property reads and writes go through cached ``FGPropertyNode`` handles
+rather than string lookups.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ class Simulator(Protocol):
 
 @dataclass(frozen=True)
 class InitialCondition:
-    """Where every episode starts (REFERENCE: 5000 m, 200 m/s, level, heading 0, trimmed)."""
+    """Where every episode starts: trimmed level flight (5000 m, 200 m/s, heading 0 by default)."""
 
     altitude_m: float = 5000.0
     """altitude above sea level [m]"""
@@ -82,7 +82,7 @@ class JSBSimF16:
         self.initial = initial
         self.fdm = jsbsim.FGFDMExec(jsbsim.get_default_root_dir(), None)
         self.fdm.set_debug_level(0)
-        # no output files, ever (the reference env writes a trace into the working directory)
+        # no output files, ever: no data-logging directive of a model or script writes into the working dir
         self.fdm.disable_output()
         if not self.fdm.load_model(aircraft):
             raise RuntimeError(f"JSBSim could not load aircraft {aircraft!r}")
@@ -121,8 +121,8 @@ class JSBSimF16:
     _INERT_MODELS = ("FGGroundReactions", "FGExternalReactions", "FGBuoyantForces", "FGInput")
     """JSBSim models switched off after the trim: they add nothing in the air (no gear contact,
     no external or buoyant forces, no socket input; trajectories are bit-identical without them)
-    and the landing gear alone cost 13 % of a step. An episode ends at altitude 0 m, so the gear
-    is missed only in the last steps before a crash."""
+    and each costs time every step. An episode ends at altitude 0 m, so the gear is missed only
+    in the last steps before a crash."""
     _SETTLE_PASSES = 10
     """initialisation passes in trim mode per restore: 1 leaves the pitch channel unsettled, and
     below 8 the previous episode still shows in the last bits of the aerodynamic rates"""

@@ -251,8 +251,8 @@ class VelocityVectorControlEnv(gym.Env):
     discounted value of -1 at every step for ever. That is what a learner whose value net does
     not see the time bootstraps at a timeout (SB3 adds ``gamma * V(s_T)`` to a truncated
     episode's last reward), so a failure is never cheaper than flying on. (A penalty of only the
-    steps left to ``T_max`` made an early crash cheaper than a late timeout plus its bootstrap,
-    and KL-PPO learnt to crash: 25 % -> 4 % NMR success in 0.5M steps on the hard space.)
+    steps left to ``T_max``, as in v0, makes an early crash cheaper than a late timeout plus its
+    bootstrap, which a learner can exploit by crashing.)
 
     ``compute_reward(achieved_goal, desired_goal, info)`` recomputes the reward of a step for any
     desired goal (what SB3's ``HerReplayBuffer`` needs to relabel; SB3's ``check_env`` checks it):
@@ -266,8 +266,8 @@ class VelocityVectorControlEnv(gym.Env):
       and for a diverged step, and never count as under ``delta``).
       :meth:`recent_achieved_goals` reads them as an array. ``compute_reward`` judges the desired
       goal against these rows, not against ``achieved_goal`` (whose shape only sets the batch):
-      the rows are what the step judged, in full precision. ``bytes`` cost ~0.2 us a step, are
-      shared rather than copied by ``deepcopy`` and pickle in a fraction of a microsecond.
+      the rows are what the step judged, in full precision. ``bytes`` are immutable: ``deepcopy``
+      shares them rather than copying, and they pickle as one flat buffer.
       SB3's ``HerReplayBuffer`` passes the step infos only with ``copy_info_dict=True`` (else
       empty dicts: the MR reward then lacks the failure penalty, the NMR reward raises).
 
@@ -311,6 +311,24 @@ class VelocityVectorControlEnv(gym.Env):
     Integers are ``int`` or numpy integers (not bools, not floats); numbers are ints or floats.
     A wrong type raises ``TypeError``, a value out of range ``ValueError``, each naming the
     argument, its value and what is allowed.
+
+    ## Version history
+
+    Registered as ``gcpo/VVC-{Easy,Medium,Hard}-{MR,NMR}-v1``; v0 is no longer registered.
+
+    - v1: every reset restores the cached trim exactly (:class:`gcpo.envs.sim.JSBSimF16`: the
+      trim's solution is the initial condition, no trim per reset), so every episode starts from
+      the bit-identical state; JSBSim's inert models (ground reactions, external and buoyant
+      forces, input) are off after the trim; a failure pays ``-1 / (1 - gamma)`` (see Reward);
+      the arguments, actions, goals, seeds, options and ``compute_reward`` inputs are checked
+      for type and range (``TypeError`` / ``ValueError`` naming what is allowed; v0 checked some
+      values only), and ``step`` also refuses to run before the first ``reset`` and after
+      ``close``; every NMR step's info carries the last ``n_r`` achieved goals
+      (``info["recent_achieved_goals"]``), so ``compute_reward`` relabels any goal under NMR too.
+    - v0: first release. Every reset after the first re-ran JSBSim's trim; a failure at step
+      ``t`` paid the discounted penalty of the steps left to the horizon,
+      ``-(1 - gamma^(T - t + 1)) / (1 - gamma)``; the NMR ``compute_reward`` raised
+      ``NotImplementedError``.
     """
 
     metadata = {"render_modes": []}
@@ -472,7 +490,7 @@ class VelocityVectorControlEnv(gym.Env):
         state = self.sim.step(a)
         self._steps += 1
         reason: str | None = None
-        # plain floats from here on: math on numpy scalars costs several times more
+        # plain floats from here on (math on numpy scalars is slower)
         phi, theta, psi, v, mu, chi, p, h = state.tolist()
         if not math.isfinite(phi + theta + psi + v + mu + chi + p + h):
             reason = "sim_diverged"  # keep the last finite state for the observation
@@ -649,10 +667,6 @@ class VelocityVectorControlEnv(gym.Env):
         """``d`` between the velocity vector ``(v, mu, chi)`` (plain floats) and the goal."""
         g0, g1, g2 = self._goal_list
         return goal_distance_scalar(v, mu, chi, g0, g1, g2, self.distance_params)
-
-    def _achieved(self) -> np.ndarray:
-        s = self._state
-        return np.array([s[3], s[4], s[5]], dtype=np.float64)
 
     def _obs(self) -> dict[str, np.ndarray]:
         state = np.minimum(np.maximum(self._state, _STATE_LOW64), _STATE_HIGH64).astype(np.float32)

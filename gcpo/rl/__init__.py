@@ -14,7 +14,7 @@ Typical pipeline (paper Algorithm 1)::
     summarize(evaluate_policy_on_goals(model, goals, env_kwargs=ek, record_actions=True))
 """
 
-from gcpo.rl.bc import clip_actions, make_bc_policy, train_bc
+from gcpo.rl.bc import make_bc_policy, train_bc
 from gcpo.rl.curriculum_callback import CurriculumCallback, GoalQueue
 from gcpo.rl.evaluation import EvalResult, GoalEvaluator, control_smoothness, evaluate_policy_on_goals, summarize
 from gcpo.rl.kl_ppo import KLRegularizedPPO, gaussian_kl
@@ -22,7 +22,6 @@ from gcpo.rl.policies import (
     POLICY_NET_ARCH,
     ScaleReward,
     base_vec_env,
-    make_env,
     make_policy_kwargs,
     make_vec_env,
     set_goal_sources,
@@ -40,12 +39,10 @@ __all__ = [
     "KLRegularizedPPO",
     "ScaleReward",
     "base_vec_env",
-    "clip_actions",
     "control_smoothness",
     "evaluate_policy_on_goals",
     "gaussian_kl",
     "make_bc_policy",
-    "make_env",
     "make_policy_kwargs",
     "make_vec_env",
     "set_goal_sources",

@@ -22,6 +22,7 @@ from imitation.data import types
 from imitation.util import logger as imit_logger
 from stable_baselines3.common.policies import ActorCriticPolicy
 
+from gcpo.demos.rollout import clip_actions
 from gcpo.rl.policies import make_policy_kwargs
 
 
@@ -50,12 +51,6 @@ def make_bc_policy(
             **make_policy_kwargs(log_std_init=log_std_init),
         )
     return policy
-
-
-def clip_actions(transitions: types.TransitionsMinimal, action_space: gym.spaces.Box) -> types.TransitionsMinimal:
-    """The same transitions with their actions clipped into ``action_space`` (float32)."""
-    acts = np.clip(np.asarray(transitions.acts, dtype=np.float32), action_space.low, action_space.high)
-    return dataclasses.replace(transitions, acts=acts.astype(np.float32))
 
 
 def _batched_nll(policy: ActorCriticPolicy, obs: np.ndarray, acts: np.ndarray, *, batch_size: int = 8192) -> float:
@@ -100,9 +95,8 @@ class ShuffledBatches:
     generator=generator, collate_fn=imitation.data.types.transitions_collate_fn)`` yields, in the
     same order from the same generator (per pass: one int64 draw for its worker seed, one
     ``randperm``, and, once the pass is run to its end, the second ``randperm`` whose empty
-    slice ``RandomSampler`` yields as its tail), but gathered from two tensors by index instead of collated one
-    sample dict at a time, which cost BC ~90 % of its time. imitation's BC takes any iterable
-    of such batches.
+    slice ``RandomSampler`` yields as its tail), but gathered from two tensors by index instead of
+    collated one sample dict at a time. imitation's BC takes any iterable of such batches.
     """
 
     def __init__(self, transitions: types.TransitionsMinimal, *, batch_size: int, generator: th.Generator) -> None:
@@ -149,8 +143,9 @@ def train_bc(
     Args:
         transitions: training pairs; ``obs`` are the 19 encoded features
             (:func:`gcpo.envs.encoding.encode_observation`, the caller encodes), ``acts`` the
-            demonstrator's commands. Actions are clipped into ``action_space`` first (the
-            Gaussian policy is unbounded; the env clips what it receives anyway).
+            demonstrator's commands. Actions are clipped into ``action_space`` first
+            (:func:`gcpo.demos.rollout.clip_actions`: the Gaussian policy is unbounded; the env
+            clips what it receives anyway).
         val_transitions: held-out pairs for model selection (or None: keep the last epoch).
         observation_space, action_space: the policy's spaces (``PolicyObservation``'s Box and the
             env's action Box).
@@ -180,8 +175,11 @@ def train_bc(
             f"observations have shape {transitions.obs.shape[1:]}, the observation space {observation_space.shape}; "
             "encode them with gcpo.envs.encoding.encode_observation"
         )
-    train = clip_actions(transitions, action_space)
-    val = clip_actions(val_transitions, action_space) if val_transitions is not None and len(val_transitions) else None
+    def clipped(t: types.TransitionsMinimal) -> types.TransitionsMinimal:
+        return dataclasses.replace(t, acts=clip_actions(t.acts, action_space.low, action_space.high))
+
+    train = clipped(transitions)
+    val = clipped(val_transitions) if val_transitions is not None and len(val_transitions) else None
     batch = int(min(batch_size, len(train)))
 
     policy = make_bc_policy(

@@ -136,10 +136,6 @@ class CurriculumCallback(BaseCallback):
         self._evaluator: GoalEvaluator | None = None
 
     # ------------------------------------------------------------------ SB3 hooks
-    def _on_training_start(self) -> None:
-        if self.last_eval_timesteps is not None and self.queue is None:  # resumed from state_dict
-            self.install_goals()
-
     def _on_rollout_start(self) -> None:
         if self.last_eval_timesteps is None:
             due = self.eval_at_start or self.num_timesteps >= self.eval_freq
@@ -190,24 +186,3 @@ class CurriculumCallback(BaseCallback):
                 f"recorded={entry['n_recorded']} difficulty={entry['behaviour_goal_difficulty']:.4f}"
             )
         return entry
-
-    # ------------------------------------------------------------------ resume
-    def state_dict(self) -> dict[str, Any]:
-        """Plain-Python state (the curriculum saves its own): eval-goal RNG, schedule, history."""
-        return {
-            "rng": self.rng.bit_generator.state,
-            "last_eval_timesteps": self.last_eval_timesteps,
-            "history": [dict(h) for h in self.history],
-        }
-
-    def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restore :meth:`state_dict`; the next ``learn`` starts by installing a fresh goal queue
-        from the (separately restored) curriculum and evaluates on the saved schedule."""
-        self.rng.bit_generator.state = state["rng"]
-        self.last_eval_timesteps = state["last_eval_timesteps"]
-        self.history = [dict(h) for h in state["history"]]
-
-    def install_goals(self) -> None:
-        """Install a fresh behavioural-goal queue from the curriculum without evaluating."""
-        self.queue = GoalQueue(curriculum=self.curriculum, batch_size=self.goal_batch)
-        set_goal_sources(self.training_env, self.queue)

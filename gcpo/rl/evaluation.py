@@ -27,6 +27,7 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
+from gcpo.demos.rollout import clip_actions
 from gcpo.envs.encoding import encode_observation
 from gcpo.envs.vvc_env import VelocityVectorControlEnv
 from gcpo.quality import control_smoothness  # noqa: F401  (re-exported: I_s of demos and policies alike)
@@ -131,8 +132,8 @@ def blockwise(fn: Callable[[th.Tensor], th.Tensor], x: th.Tensor, block: int = F
 class GoalEvaluator:
     """Reusable evaluation envs (``n_envs`` NMR :class:`VelocityVectorControlEnv` objects).
 
-    Building a JSBSim model costs a few ms per env; a callback that evaluates often keeps one
-    evaluator. See :func:`evaluate_policy_on_goals` for the semantics.
+    Building a JSBSim model takes time; a callback that evaluates often keeps one evaluator.
+    See :func:`evaluate_policy_on_goals` for the semantics.
     """
 
     def __init__(self, *, env_kwargs: Mapping[str, Any], n_envs: int = 8) -> None:
@@ -215,7 +216,8 @@ class GoalEvaluator:
                     for key in ("observation", "achieved_goal", "desired_goal")
                 }
                 if raw_actor is not None:
-                    acts = np.clip(np.asarray(raw_actor(batch), dtype=np.float64).reshape(len(active), -1), low, high)
+                    raw = np.asarray(raw_actor(batch), dtype=np.float64).reshape(len(active), -1)
+                    acts = clip_actions(raw, low, high, dtype=np.float64)
                 else:
                     feats = th.as_tensor(encode_observation(batch), device=policy.device)
                     with th.no_grad():
@@ -227,7 +229,7 @@ class GoalEvaluator:
                             normal = policy.get_distribution(feats).distribution
                             noise = th.randn(normal.mean.shape, generator=gen, device=policy.device)
                             act_t = normal.mean + normal.stddev * noise
-                    acts = np.clip(act_t.cpu().numpy(), low, high)
+                    acts = clip_actions(act_t.cpu().numpy(), low, high)
                 for row, k in enumerate(active):
                     i = slots[k]
                     assert i is not None
@@ -309,12 +311,13 @@ def evaluate_policy_on_goals(
     episode ends. Results are in the order of ``goals``. The policy sees
     :func:`gcpo.envs.encoding.encode_observation` features.
 
-    ``deterministic=True`` flies the policy's mean action (JSBSim resets exactly, so the result
-    is bit-reproducible for the same goals and ``n_envs``; a different ``n_envs`` changes the
-    batch shapes of the policy forward and so the actions by float round-off, ~1e-7); otherwise actions are drawn from the policy's per-step Gaussian with a
-    private ``torch.Generator`` seeded by ``seed`` (for gSDE policies this samples the marginal
-    Gaussian, without gSDE's temporally correlated noise). Actions are clipped into the action
-    box (as SB3 does), and ``record_actions`` keeps them.
+    ``deterministic=True`` flies the policy's mean action (JSBSim resets exactly and the policy
+    forward runs in blocks of a fixed size, :func:`blockwise`, so the result is bit-reproducible
+    for the same goals, whatever ``n_envs``); otherwise actions are drawn from the policy's
+    per-step Gaussian with a private ``torch.Generator`` seeded by ``seed`` (for gSDE policies
+    this samples the marginal Gaussian, without gSDE's temporally correlated noise). Actions are
+    clipped into the action box (as SB3 does, :func:`gcpo.demos.rollout.clip_actions`), and
+    ``record_actions`` keeps them.
     """
     evaluator = GoalEvaluator(env_kwargs=env_kwargs, n_envs=max(1, min(int(n_envs), len(np.atleast_2d(goals)))))
     return evaluator.evaluate(

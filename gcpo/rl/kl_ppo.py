@@ -3,8 +3,8 @@
 Where the KL enters
 -------------------
 The paper writes the regulariser into the objective as ``-lambda * log(pi_theta / pi_theta0)``
-(i.e. into the return); its reference code instead adds ``lambda * KL(pi_theta0 || pi_theta)`` to
-the PPO *loss* of every minibatch. This class does the latter (REFERENCE 3.4): per minibatch
+(i.e. into the return); its authors' code instead adds ``lambda * KL(pi_theta0 || pi_theta)`` to
+the PPO *loss* of every minibatch. This class does the latter: per minibatch
 
     loss = L_clip + ent_coef * L_ent + vf_coef * L_vf + kl_coef * mean_batch( sum_dims KL(pi_ref || pi_theta) )
 
@@ -34,8 +34,8 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import explained_variance
 from torch.nn import functional as F
 
-#: log of the action std for online learning when none is given (REFERENCE 6: std 0.2 worked;
-#: ``PPOParams.log_std``'s default too)
+#: log of the action std for online learning when none is given (std ~0.2; ``PPOParams.log_std``'s
+#: default too)
 DEFAULT_LOG_STD = -1.6
 
 
@@ -185,8 +185,8 @@ class KLRegularizedPPO(PPO):
     def set_reference_policy(self, policy: BasePolicy, *, log_std: float | None = None) -> None:
         """Freeze a deep copy of ``policy`` as ``pi_ref``.
 
-        ``log_std`` (optional) overwrites the copy's ``log_std`` (REFERENCE 6: after resetting the
-        trained policy's log-std to -1.6, set the reference's too, so the KL starts at 0).
+        ``log_std`` (optional) overwrites the copy's ``log_std``: after setting the trained
+        policy's log-std (e.g. to ``DEFAULT_LOG_STD``), set the reference's too, so the KL starts at 0.
         The policy must have the same observation and action spaces as this model's.
         """
         if policy.observation_space != self.observation_space or policy.action_space != self.action_space:
@@ -305,9 +305,9 @@ class KLRegularizedPPO(PPO):
                     actions = rollout_data.actions.long().flatten()
 
                 # (SB3 redraws the gSDE noise matrices here, batch_size x latent x actions normals
-                # per minibatch, 3 % of a training step: the loss does not use them, since
-                # log-probabilities and entropy depend on log_std only, and the next rollout draws
-                # its own, so they are not drawn here)
+                # per minibatch: the loss does not use them, since log-probabilities and entropy
+                # depend on log_std only, and the next rollout draws its own, so they are not drawn
+                # here)
 
                 values, log_prob, entropy, distribution = evaluate_actions_with_distribution(
                     self.policy, rollout_data.observations, actions

@@ -1,8 +1,12 @@
-"""The policy architecture, vectorised training envs and reward scaling shared by BC and PPO.
+"""The policy architecture, vectorised training envs and reward scaling shared by BC and PPO;
+loading saved policies and models, and a saved policy as a rollout controller.
 
 BC (:mod:`gcpo.rl.bc`) and PPO (:mod:`gcpo.rl.kl_ppo`) build the *same* SB3
 ``ActorCriticPolicy`` from :func:`make_policy_kwargs`, so a behaviour-cloned policy's
-``state_dict`` loads into PPO's policy with ``strict=True``.
+``state_dict`` loads into PPO's policy with ``strict=True``. :func:`load_policy` reads every
+saved form of a policy (a missing or corrupt file is one :class:`~gcpo.files.InputError`), and
+:class:`PolicyController` flies one in :mod:`gcpo.demos.rollout` (the ``("policy", path)``
+controller spec).
 """
 
 from __future__ import annotations
@@ -14,11 +18,11 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import torch as th
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
-from gcpo.envs.encoding import PolicyObservation
+from gcpo.envs.encoding import PolicyObservation, encode_observation
 from gcpo.envs.vvc_env import VelocityVectorControlEnv
 from gcpo.files import InputError, MissingInputError, one_line
 
@@ -46,7 +50,7 @@ def set_log_std(policy: ActorCriticPolicy, value: float) -> None:
     """Set every entry of the policy's ``log_std`` parameter to ``value`` (in place, no grad).
 
     For a diagonal Gaussian this sets the action std to ``exp(value)`` on every action dim
-    (REFERENCE 6: BC leaves std ~0.03; ``-1.6`` gives std 0.2). With gSDE (``use_sde=True``)
+    (``-1.6`` gives std 0.2, wider than what BC leaves). With gSDE (``use_sde=True``)
     ``log_std`` holds the log-std of the exploration *weights* (shape ``(latent, act_dim)``), so
     the resulting action std also depends on the latent features.
     """
@@ -60,8 +64,7 @@ def set_log_std(policy: ActorCriticPolicy, value: float) -> None:
 
 def deterministic_actor(policy: Any) -> Callable[[th.Tensor], th.Tensor] | None:
     """The deterministic action of ``policy`` as one pass through its actor, without building
-    the action distribution (about a third of a small batch's forward pass), or None where that
-    is not exact.
+    the action distribution, or None where that is not exact.
 
     For SB3's ``ActorCriticPolicy`` with a diagonal Gaussian or gSDE and no squashing, the mode of
     the distribution is its mean, ``action_net(latent_pi)``: the same tensor, bit for bit, as
@@ -92,8 +95,7 @@ class InfoCopyDummyVecEnv(DummyVecEnv):
     """SB3's ``DummyVecEnv`` with a shallow copy of the step infos instead of a ``deepcopy``.
 
     The env builds a fresh ``info`` dict at every step (and SB3 adds a fresh terminal
-    observation), so a copy of each dict is as safe as a deep copy; the deep copy cost ~7 % of
-    a KL-PPO training step (profiled on the hard env).
+    observation), so a copy of each dict is as safe as a deep copy, and cheaper.
     """
 
     def step_wait(self) -> VecEnvStepReturn:  # SB3 2.2.1's step_wait but for the last line
@@ -109,8 +111,8 @@ class InfoCopyDummyVecEnv(DummyVecEnv):
 
 
 class ScaleReward(VecEnvWrapper):
-    """Multiply every reward by ``scale`` (REFERENCE 6: -1 per step is too large for the value net;
-    ``0.01`` made the value warm-up work). Episode statistics of an inner ``Monitor`` stay unscaled.
+    """Multiply every reward by ``scale`` (a scale below 1 keeps the value targets of a reward of
+    -1 per step small). Episode statistics of an inner ``Monitor`` stay unscaled.
     """
 
     def __init__(self, venv: VecEnv, *, scale: float) -> None:
@@ -127,9 +129,8 @@ class ScaleReward(VecEnvWrapper):
         return obs, rewards * self.scale, dones, infos
 
 
-def make_env(env_kwargs: Mapping[str, Any]) -> Monitor:
-    """One training env: ``Monitor(PolicyObservation(VelocityVectorControlEnv(**env_kwargs)))``."""
-    return Monitor(PolicyObservation(VelocityVectorControlEnv(**dict(env_kwargs))))
+def _training_env(env_kwargs: dict[str, Any]) -> Monitor:
+    return Monitor(PolicyObservation(VelocityVectorControlEnv(**env_kwargs)))
 
 
 def base_vec_env(venv: VecEnv) -> VecEnv:
@@ -186,7 +187,8 @@ def make_vec_env(
     """``n_envs`` training envs in one process.
 
     Each env is ``Monitor(PolicyObservation(VelocityVectorControlEnv(**env_kwargs)))`` inside a
-    ``DummyVecEnv`` (REFERENCE 5: faster than ``SubprocVecEnv`` here); env ``i`` is seeded with
+    ``DummyVecEnv`` (:class:`InfoCopyDummyVecEnv`: a curriculum's goal source reaches envs in
+    this process only, see :func:`vvc_envs`); env ``i`` is seeded with
     ``seed + i`` at its first reset. ``goal_source`` (optional) is installed in every env. With
     ``reward_scale != 1`` the ``DummyVecEnv`` is wrapped in :class:`ScaleReward` (the returned
     object is then a ``ScaleReward``; :func:`base_vec_env` gives the ``DummyVecEnv``).
@@ -194,7 +196,7 @@ def make_vec_env(
     if not (isinstance(n_envs, (int, np.integer)) and n_envs >= 1):
         raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
     kwargs = dict(env_kwargs)
-    venv: VecEnv = InfoCopyDummyVecEnv([lambda kw=kwargs: make_env(kw) for _ in range(int(n_envs))])
+    venv: VecEnv = InfoCopyDummyVecEnv([lambda kw=kwargs: _training_env(kw) for _ in range(int(n_envs))])
     venv.seed(int(seed))
     if goal_source is not None:
         set_goal_sources(venv, goal_source)
@@ -246,15 +248,87 @@ def policy_from_saved(saved: Any, path: str | Path, device: str = "cpu") -> Acto
     return policy.to(device)
 
 
-def load_policy(path: str | Path, device: str = "cpu") -> ActorCriticPolicy:
-    """Load an ``ActorCriticPolicy`` saved by ``policy.save(path)`` (what gcpo writes).
+def load_policy(path: str | Path, device: str = "cpu") -> BasePolicy:
+    """Load an SB3 policy on ``device``: from an SB3 algorithm zip (``model.save``; the policy
+    class and its kwargs are read from the zip, so a PPO subclass works too), from a
+    ``policy.save`` file (what gcpo writes: ``ActorCriticPolicy(**saved["data"])`` with a strict
+    ``load_state_dict``), or from a whole pickled policy (``torch.save(policy, path)``, as
+    imitation's ``save_policy`` writes).
 
-    A missing file, a file torch cannot read, and a torch file that is not such a policy each
-    raise :class:`gcpo.files.InputError` naming ``path`` (:func:`read_policy_file`,
-    :func:`policy_from_saved`); a valid file loads as before: ``ActorCriticPolicy(**saved["data"])``
-    with a strict ``load_state_dict``, on ``device``.
+    A ``.zip`` must pass :func:`check_sb3_zip`; any other file is read by
+    :func:`read_policy_file` and, unless it holds a policy object, built by
+    :func:`policy_from_saved`. A missing file, a file that cannot be read and one that holds no
+    policy each raise :class:`gcpo.files.InputError` naming ``path``.
     """
-    return policy_from_saved(read_policy_file(path, device), path, device)
+    p = Path(path)
+    if p.suffix == ".zip":
+        return _policy_from_zip(p, device)
+    obj = read_policy_file(p, device)
+    if isinstance(obj, BasePolicy):
+        return obj.to(device)
+    return policy_from_saved(obj, p, device)
+
+
+def _policy_from_zip(p: Path, device: str) -> BasePolicy:
+    """The policy of an SB3 algorithm zip, rebuilt from its class, spaces and kwargs."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    check_sb3_zip(p)
+    try:
+        data, params, _ = load_from_zip_file(p, device=device)
+    except Exception as e:
+        raise InputError(f"{p} is an SB3 model zip that cannot be read: {type(e).__name__}: {one_line(e)}") from e
+    if data is None or params is None or "policy" not in params or "policy_class" not in data:
+        raise InputError(f"{p} is not an SB3 model zip with a policy")
+    try:
+        policy = data["policy_class"](
+            observation_space=data["observation_space"],
+            action_space=data["action_space"],
+            lr_schedule=lambda _: 0.0,
+            **(data.get("policy_kwargs") or {}),
+        )
+        policy.load_state_dict(params["policy"])
+    except Exception as e:
+        raise InputError(f"{p} holds a policy that cannot be rebuilt: {type(e).__name__}: {one_line(e)}") from e
+    return policy.to(device)
+
+
+class PolicyController:
+    """A saved policy (anything :func:`load_policy` reads) as a controller of
+    :mod:`gcpo.demos.rollout`: ``reset(goal)`` does nothing (a policy is stateless) and
+    ``act(obs)`` is the deterministic action on :func:`~gcpo.envs.encoding.encode_observation`
+    of the dict observation, unscaled for a squashing policy.
+
+    The forward pass runs on one observation at a time, on one torch thread (set when the
+    controller is built): the action of a state never depends on what else is in a batch, so
+    results are the same however goals are split across workers. Where
+    :func:`deterministic_actor` is exact, the action is the actor's output without building the
+    action distribution.
+
+    A ``("policy", path)`` controller spec builds it (:data:`gcpo.demos.rollout.POLICY_CONTROLLER`).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        th.set_num_threads(1)
+        self.path = str(path)
+        self.policy = load_policy(self.path)
+        self.policy.set_training_mode(False)
+        self._actor = deterministic_actor(self.policy)
+
+    def reset(self, goal: np.ndarray) -> None:
+        pass
+
+    def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        x = th.as_tensor(encode_observation(obs)[None, :])
+        with th.no_grad():
+            if self._actor is not None:
+                a = self._actor(x)
+            else:
+                a = self.policy._predict(x, deterministic=True)
+        a = a.cpu().numpy().reshape(-1)
+        if getattr(self.policy, "squash_output", False):
+            a = self.policy.unscale_action(a)
+        return a
 
 
 SB3_ZIP_ENTRIES: tuple[str, ...] = ("data", "policy.pth")

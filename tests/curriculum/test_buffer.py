@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
@@ -85,19 +83,3 @@ def test_prune() -> None:
     assert removed == 2
     np.testing.assert_array_equal(buf.goals[:, 0], [2.0, 3.0, 4.0])
     np.testing.assert_allclose(buf.weights, [0.25, 0.5, 1.0])
-
-
-def test_state_dict_roundtrip_is_plain_python() -> None:
-    buf = GoalBuffer(capacity=10)
-    rng = np.random.default_rng(0)
-    buf.add(rng.normal(size=(4, 3)))
-    buf.decay(0.9)
-    buf.add(rng.normal(size=(2, 3)))
-    state = json.loads(json.dumps(buf.state_dict()))  # must be JSON-able
-    other = GoalBuffer(capacity=1)
-    other.load_state_dict(state)
-    assert other.capacity == 10
-    np.testing.assert_array_equal(other.goals, buf.goals)
-    np.testing.assert_array_equal(other.weights, buf.weights)
-    with pytest.raises(ValueError, match="goal_dim"):
-        GoalBuffer(goal_dim=2).load_state_dict(state)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
@@ -129,15 +127,6 @@ def test_sample_and_density_consistency() -> None:
     assert gmm.score_samples(x)[0] == pytest.approx(np.log(dens), rel=1e-10)
     # determinism
     np.testing.assert_array_equal(gmm.sample(5, np.random.default_rng(1)), gmm.sample(5, np.random.default_rng(1)))
-
-
-def test_state_dict_roundtrip() -> None:
-    X, w = _data(5)
-    gmm = WeightedGaussianMixture(K, rng=np.random.default_rng(0)).fit(X, w)
-    state = json.loads(json.dumps(gmm.state_dict()))
-    other = WeightedGaussianMixture(K)
-    other.load_state_dict(state)
-    np.testing.assert_allclose(other.score_samples(X), gmm.score_samples(X), rtol=1e-12)
 
 
 def test_input_validation() -> None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 import numpy as np
@@ -228,22 +227,3 @@ def test_curriculum_prune_and_eval_goals() -> None:
     assert len(cur.buffer) == 6  # weights 0.25, 0.5, 1 survive
     e = cur.evaluation_goals(100)
     assert e.shape == (100, 3) and np.all(e >= LOW) and np.all(e <= HIGH)
-
-
-@pytest.mark.parametrize("name", NAMES)
-def test_curriculum_state_dict_resume(name: str) -> None:
-    def run() -> Curriculum:
-        cur = Curriculum(sampler=_sampler(name, seed=9), kappa=0.9)
-        rng = np.random.default_rng(1)
-        for _ in range(3):
-            cur.record_evaluation(rng.normal([200.0, 0.0, 0.0], [20.0, 10.0, 30.0], size=(10, 3)))
-        return cur
-
-    a = run()
-    state = json.loads(json.dumps(a.state_dict()))  # plain-Python checkpoint
-    expected = a.sample_goals(50)
-    b = Curriculum(sampler=_sampler(name, seed=123), kappa=0.5)
-    b.load_state_dict(state)
-    assert b.kappa == 0.9 and b.n_evaluations == 3
-    np.testing.assert_array_equal(b.sample_goals(50), expected)
-    np.testing.assert_array_equal(b.buffer.weights, a.buffer.weights)

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 import os
+import runpy
 import subprocess
 import sys
 import textwrap
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -16,7 +18,7 @@ import yaml
 
 from gcpo.config import GridParams, make_grid
 from gcpo.demos import collect as collect_mod
-from gcpo.demos.collect import LAST_STATS, chunk_path, collect
+from gcpo.demos.collect import chunk_path, collect
 from gcpo.demos.dataset import DemoSet
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -38,21 +40,21 @@ def _same(a, b) -> None:
 @pytest.fixture(scope="module")
 def reference():
     return collect(GOALS, SPEC, env_kwargs=ENV_KW, seed=3, n_workers=1, chunk_size=12, keep_failures=True,
-                   progress=False)  # fmt: skip
+                   progress=False).episodes  # fmt: skip
 
 
 def test_results_do_not_depend_on_workers_or_chunks(reference):
     assert [e.index for e in reference] == list(range(12))
     assert sum(e.success for e in reference) >= 10
-    two = collect(GOALS, SPEC, env_kwargs=ENV_KW, seed=3, n_workers=2, chunk_size=5, keep_failures=True,
-                  progress=False)  # fmt: skip
-    assert LAST_STATS["n_workers"] == 2 and LAST_STATS["chunks"] == 3
+    two, stats = collect(GOALS, SPEC, env_kwargs=ENV_KW, seed=3, n_workers=2, chunk_size=5, keep_failures=True,
+                         progress=False)  # fmt: skip
+    assert stats.n_workers == 2 and stats.chunks == 3
     _same(reference, two)
-    three = collect(GOALS, SPEC, env_kwargs=ENV_KW, seed=3, n_workers=1, chunk_size=3, keep_failures=True,
-                    progress=False)  # fmt: skip
+    three, _ = collect(GOALS, SPEC, env_kwargs=ENV_KW, seed=3, n_workers=1, chunk_size=3, keep_failures=True,
+                       progress=False)  # fmt: skip
     _same(reference, three)
     # failures keep their outcome only, unless asked
-    lean = collect(GOALS, SPEC, env_kwargs=ENV_KW, seed=3, n_workers=1, chunk_size=4, progress=False)
+    lean, _ = collect(GOALS, SPEC, env_kwargs=ENV_KW, seed=3, n_workers=1, chunk_size=4, progress=False)
     for e, r in zip(lean, reference):
         assert (e.success, e.length, e.reason) == (r.success, r.length, r.reason)
         assert e.has_trajectory == r.success or e.success
@@ -107,9 +109,9 @@ def test_resume_after_a_real_kill_gives_the_uninterrupted_result(tmp_path, monke
     (next(resume.iterdir()) / "chunk_00005.npz.tmp999").write_bytes(b"half-written")  # as a kill mid-write leaves
 
     monkeypatch.syspath_prepend(str(tmp_path))
-    resumed = collect(GOALS, spec, env_kwargs=ENV_KW, seed=3, n_workers=1, chunk_size=2, resume_dir=resume,
-                      progress=False)  # fmt: skip
-    assert LAST_STATS["reused_chunks"] == len(done) and LAST_STATS["flown_chunks"] == 6 - len(done)
+    resumed, stats = collect(GOALS, spec, env_kwargs=ENV_KW, seed=3, n_workers=1, chunk_size=2, resume_dir=resume,
+                             progress=False)  # fmt: skip
+    assert stats.reused_chunks == len(done) and stats.flown_chunks == 6 - len(done)
     assert not list(resume.glob("*/*.tmp*"))
     # same episodes as one uninterrupted run (of the unslowed controller: the delay changes nothing)
     assert DemoSet.from_episodes(resumed).content_hash() == DemoSet.from_episodes(reference).content_hash()
@@ -119,18 +121,18 @@ def test_resume_after_a_real_kill_gives_the_uninterrupted_result(tmp_path, monke
 
 def test_resume_reuses_finished_chunks_and_never_stale_ones(tmp_path, monkeypatch):
     resume = tmp_path / "cache"
-    first = collect(GOALS[:6], SPEC, env_kwargs=ENV_KW, seed=0, n_workers=1, chunk_size=2, resume_dir=resume,
-                    progress=False)  # fmt: skip
-    key_dir = Path(LAST_STATS["directory"])
+    first, stats = collect(GOALS[:6], SPEC, env_kwargs=ENV_KW, seed=0, n_workers=1, chunk_size=2, resume_dir=resume,
+                           progress=False)  # fmt: skip
+    key_dir = Path(stats.directory)
     assert sorted(p.name for p in key_dir.glob("chunk_*.npz")) == [f"chunk_{i:05d}.npz" for i in range(3)]
     chunk_path(key_dir, 1).write_bytes(b"not a zip")  # a damaged chunk is flown again
 
     calls = []
     real = collect_mod._fly_chunk
     monkeypatch.setattr(collect_mod, "_fly_chunk", lambda task: calls.append(task[0]) or real(task))
-    again = collect(GOALS[:6], SPEC, env_kwargs=ENV_KW, seed=0, n_workers=1, chunk_size=2, resume_dir=resume,
-                    progress=False)  # fmt: skip
-    assert calls == [1] and LAST_STATS["reused_chunks"] == 2
+    again, stats = collect(GOALS[:6], SPEC, env_kwargs=ENV_KW, seed=0, n_workers=1, chunk_size=2, resume_dir=resume,
+                           progress=False)  # fmt: skip
+    assert calls == [1] and stats.reused_chunks == 2
     _same(first, again)
     # any change of what determines the result gets its own key
     shorter = {**ENV_KW, "max_episode_steps": 300}
@@ -138,8 +140,8 @@ def test_resume_reuses_finished_chunks_and_never_stale_ones(tmp_path, monkeypatc
     for kw in changes:
         args = {"goals": GOALS[:6], "seed": 0, "chunk_size": 2, "env_kwargs": ENV_KW, **kw}
         calls.clear()
-        collect(args.pop("goals"), SPEC, n_workers=1, resume_dir=resume, progress=False, **args)
-        assert LAST_STATS["reused_chunks"] == 0 and len(calls) == LAST_STATS["chunks"], kw
+        _, stats = collect(args.pop("goals"), SPEC, n_workers=1, resume_dir=resume, progress=False, **args)
+        assert stats.reused_chunks == 0 and len(calls) == stats.chunks, kw
     assert len([d for d in resume.iterdir() if d.is_dir()]) == 5
 
 
@@ -174,12 +176,8 @@ def _argv(tmp_path: Path, params: Path) -> list[str]:
 
 
 def _stage():
-    sys.path.insert(0, str(STAGE.parent))
-    try:
-        import collect_demos  # the stage module
-    finally:
-        sys.path.remove(str(STAGE.parent))
-    return collect_demos
+    """The stage script's globals (its ``main``), read without running it as ``__main__``."""
+    return SimpleNamespace(**runpy.run_path(str(STAGE)))
 
 
 def test_stage_end_to_end_and_rerun(tmp_path, capsys):
@@ -262,8 +260,8 @@ def test_policy_spec_acts_like_sb3_predict(tmp_path):
     path = tmp_path / "policy.pt"
     policy.save(str(path))
     kw = {**ENV_KW, "max_episode_steps": 30}
-    eps = collect(GOALS[:3], ("policy", str(path)), env_kwargs=kw, seed=0, n_workers=1, keep_failures=True,
-                  progress=False)  # fmt: skip
+    eps, _ = collect(GOALS[:3], ("policy", str(path)), env_kwargs=kw, seed=0, n_workers=1, keep_failures=True,
+                     progress=False)  # fmt: skip
     for e in eps:
         obs = {k: getattr(e, k)[:-1] for k in ("observation", "achieved_goal", "desired_goal")}
         feats = encode_observation(obs)

@@ -19,8 +19,8 @@ GRID = GridParams(v=(180.0, 220.0, 40.0), mu=(-10.0, 10.0, 10.0), chi=(-20.0, 20
 
 
 def _collect(seed: int = 0, grid: GridParams = GRID) -> DemoSet:
-    eps = collect(make_grid(grid), ("pid", "classic"), env_kwargs=ENV_KW, seed=seed, n_workers=1, chunk_size=5,
-                  progress=False)  # fmt: skip
+    eps, _ = collect(make_grid(grid), ("pid", "classic"), env_kwargs=ENV_KW, seed=seed, n_workers=1, chunk_size=5,
+                     progress=False)  # fmt: skip
     return DemoSet.from_episodes(eps, source="pid", iteration=0, meta={"test": True})
 
 
@@ -146,8 +146,6 @@ def test_imitation_views(demos):
         assert t.obs.shape == (demos.length[i] + 1, N_FEATURES) and t.obs.dtype == np.float32
         assert t.acts.shape == (demos.length[i], 4) and t.terminal
         assert np.array_equal(t.acts, demos.acts(i))
-    rew = demos.to_trajectories(with_rewards=True)
-    assert all(r.rews[-1] == 0.0 and np.all(r.rews[:-1] == -1.0) for r in rew)
     tr = demos.to_transitions()
     assert len(tr) == int(demos.length.sum()) and tr.obs.shape[1] == N_FEATURES
     assert int(tr.dones.sum()) == demos.n_trajectories

@@ -1,4 +1,4 @@
-"""IRPO refinement (gcpo.demos.irpo, stage refine_demos) on a small easy grid, real JSBSim and learners."""
+"""IRPO refinement (gcpo.pipeline.refine, stage refine_demos) on a small easy grid, real JSBSim and learners."""
 
 from __future__ import annotations
 
@@ -16,9 +16,9 @@ import yaml
 from gcpo.config import CollectParams, EnvParams, RefineParams, load_section, make_grid
 from gcpo.demos.collect import collect
 from gcpo.demos.dataset import DemoSet, goal_key
-from gcpo.demos.irpo import refine_demos
+from gcpo.pipeline.refine import refine_demos
 from gcpo.demos.rollout import make_env, replay_actions
-from tests.tiny_params import tiny_params
+from gcpo.repo import tiny_params
 
 ROOT = Path(__file__).resolve().parents[2]
 GRID = {"v": [150, 250, 50], "mu": [-10, 10, 10], "chi": [-30, 30, 15]}  # 45 easy goals
@@ -42,7 +42,7 @@ def _sections(raw):
 def _d0(collect_p: CollectParams) -> DemoSet:
     # the classic PID with a cap that leaves some goals unreached, so that the policy can add goals
     env_kw = {"goal_space": collect_p.goal_space, "reward_type": collect_p.reward_type, "max_episode_steps": 60}
-    eps = collect(make_grid(collect_p.grid), ("pid", "classic"), env_kwargs=env_kw, seed=0, n_workers=1,
+    eps, _ = collect(make_grid(collect_p.grid), ("pid", "classic"), env_kwargs=env_kw, seed=0, n_workers=1,
                   chunk_size=8, progress=False)  # fmt: skip
     return DemoSet.from_episodes(eps, source="pid", iteration=0)
 

@@ -16,7 +16,7 @@ ENV_KW = {"goal_space": "easy", "reward_type": "NMR", "max_episode_steps": 400}
 
 def _demos(chi: tuple[float, float, float]) -> DemoSet:
     goals = make_grid(GridParams(v=(180.0, 220.0, 40.0), mu=(-10.0, 10.0, 10.0), chi=chi))
-    eps = collect(goals, ("pid", "classic"), env_kwargs=ENV_KW, seed=0, n_workers=1, chunk_size=6, progress=False)
+    eps, _ = collect(goals, ("pid", "classic"), env_kwargs=ENV_KW, seed=0, n_workers=1, chunk_size=6, progress=False)
     return DemoSet.from_episodes(eps)
 
 

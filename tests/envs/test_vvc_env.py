@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env
 
 import gcpo  # noqa: F401  (registers the ids)
 from gcpo.envs import ENV_IDS, GOAL_SPACES, PolicyObservation, VelocityVectorControlEnv, encode_observation
-from gcpo.envs.goals import DistanceParams, GoalSpace, goal_difficulty, goal_distance, goal_distance_scalar
+from gcpo.envs.goals import goal_difficulty, goal_distance, goal_distance_scalar
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
@@ -22,10 +22,19 @@ def test_check_env_every_registered_id(env_id):
 
 
 def test_registered_ids_configure_space_and_reward():
-    env = gym.make("gcpo/VVC-Easy-MR-v0").unwrapped
+    env = gym.make("gcpo/VVC-Easy-MR-v1").unwrapped
     assert env.goal_space == GOAL_SPACES["easy"] and env.reward_type == "MR"
-    env = gym.make("gcpo/VVC-Hard-NMR-v0").unwrapped
+    env = gym.make("gcpo/VVC-Hard-NMR-v1").unwrapped
     assert env.goal_space == GOAL_SPACES["hard"] and env.reward_type == "NMR" and env.n_r == 10
+
+
+def test_only_the_current_version_is_registered():
+    # v0 (per-reset trim, horizon-only failure penalty, no NMR relabelling) no longer exists
+    spaces, rewards = ("Easy", "Medium", "Hard"), ("MR", "NMR")
+    assert ENV_IDS == [f"gcpo/VVC-{s}-{r}-v1" for s in spaces for r in rewards]
+    registered = {i for i in gym.registry if i.startswith("gcpo/")}
+    assert registered == set(ENV_IDS)
+    assert "Version history" in VelocityVectorControlEnv.__doc__
 
 
 def test_goal_spaces_match_paper_table5():

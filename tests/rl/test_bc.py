@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 import torch as th
 
-from gcpo.rl.bc import ShuffledBatches, clip_actions, train_bc
+from gcpo.demos.rollout import clip_actions
+from gcpo.rl.bc import ShuffledBatches, train_bc
 from gcpo.rl.kl_ppo import KLRegularizedPPO
 from gcpo.rl.policies import make_policy_kwargs, make_vec_env
 
@@ -11,10 +12,12 @@ def test_demo_actions_get_clipped_into_the_box(demos, spaces):
     train, _ = demos
     _, act_space = spaces
     assert np.any(train.acts < act_space.low) or np.any(train.acts > act_space.high)  # the controller saturates
-    clipped = clip_actions(train, act_space)
-    assert np.all(clipped.acts >= act_space.low) and np.all(clipped.acts <= act_space.high)
+    clipped = clip_actions(train.acts, act_space.low, act_space.high)
+    assert clipped.dtype == np.float32
+    assert np.all(clipped >= act_space.low) and np.all(clipped <= act_space.high)
     inside = np.all((train.acts >= act_space.low) & (train.acts <= act_space.high), axis=1)
-    np.testing.assert_array_equal(clipped.acts[inside], train.acts[inside])
+    np.testing.assert_array_equal(clipped[inside], train.acts[inside])
+    np.testing.assert_array_equal(clipped, np.clip(train.acts, act_space.low, act_space.high))
 
 
 def test_shuffled_batches_equal_the_dataloader_imitation_would_build(demos):
@@ -62,8 +65,8 @@ def test_bc_history_keeps_best_validation_epoch(bc_result, demos):
     _, val = demos
     from gcpo.rl.bc import _batched_nll
 
-    val_c = clip_actions(val, policy.action_space)
-    assert abs(_batched_nll(policy, val_c.obs, val_c.acts) - val_losses[best]) < 1e-4
+    val_acts = clip_actions(val.acts, policy.action_space.low, policy.action_space.high)
+    assert abs(_batched_nll(policy, val.obs, val_acts) - val_losses[best]) < 1e-4
 
 
 def test_bc_is_seeded_and_leaves_global_rng_alone(demos, spaces):

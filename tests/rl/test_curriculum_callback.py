@@ -65,18 +65,6 @@ def test_callback_installs_curriculum_goals_in_training_episodes(bc_policy, env_
     assert cb.history[1]["goals_dealt"] > 0
 
 
-def test_callback_state_dict_roundtrip(bc_policy, env_kwargs):
-    cb = CurriculumCallback(curriculum=_curriculum(), env_kwargs=env_kwargs, eval_freq=100, n_eval_goals=2, seed=1)
-    cb.rng.uniform(size=3)
-    cb.history.append({"timesteps": 5})
-    cb.last_eval_timesteps = 5
-    state = cb.state_dict()
-    other = CurriculumCallback(curriculum=_curriculum(), env_kwargs=env_kwargs, eval_freq=100, n_eval_goals=2, seed=99)
-    other.load_state_dict(state)
-    assert other.history == cb.history and other.last_eval_timesteps == 5
-    np.testing.assert_array_equal(other.rng.uniform(size=4), cb.rng.uniform(size=4))
-
-
 def test_callback_with_a_density_curriculum(bc_policy, env_kwargs):
     sampler = curriculum_mod.make_sampler(
         "mega", low=np.array(SPACE[0]), high=np.array(SPACE[1]), rng=np.random.default_rng(0),

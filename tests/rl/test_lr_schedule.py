@@ -6,7 +6,7 @@ import pytest
 from stable_baselines3.common.callbacks import BaseCallback
 
 from gcpo.config import EnvParams, ParamsError, PPOParams, parse
-from gcpo.pipeline import build_kl_ppo, learning_rate
+from gcpo.pipeline.models import build_kl_ppo, learning_rate
 
 
 def test_constant_schedule_is_the_plain_learning_rate():

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import yaml
 
-from gcpo import pipeline as pl
 from gcpo.config import CurriculumParams, EnvParams, PPOParams, TrainParams
+from gcpo.pipeline.train import train_gcpo
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def _train(tmp_path: Path, name: str, cur: CurriculumParams) -> Path:
     ppo = PPOParams(total_steps=256, n_envs=2, n_steps=64, batch_size=64, n_epochs=1)
     out = tmp_path / name
-    pl.train_gcpo(
+    train_gcpo(
         variant="gcpo_no_curriculum", init_dir=None, p=TrainParams(ppo=ppo, curriculum=cur),
         env=EnvParams(max_episode_steps=40), replicate=0, out_dir=str(out),
     )

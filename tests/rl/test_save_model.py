@@ -1,4 +1,4 @@
-"""``gcpo.pipeline.save_model``: the same model state gives the same bytes, and it loads back."""
+"""``gcpo.pipeline.models.save_model``: the same model state gives the same bytes, and it loads back."""
 
 import time
 from dataclasses import replace
@@ -6,7 +6,7 @@ from dataclasses import replace
 import torch as th
 
 from gcpo.config import EnvParams, PPOParams
-from gcpo.pipeline import build_kl_ppo, save_model
+from gcpo.pipeline.models import build_kl_ppo, save_model
 from gcpo.rl import KLRegularizedPPO
 
 

@@ -1,12 +1,19 @@
-"""The results report: our figures beside the paper's Table 2, mean +- std over seeds."""
+"""Stage ``report``: ``reports/results.md``, our Table 2 (mean +- std over seeds) beside the
+paper's, the paper's ordering checked on our numbers, and the figures."""
 
 from __future__ import annotations
 
 import math
+import shutil
 from collections import defaultdict
+from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
+
+from gcpo.config import EnvParams
+from gcpo.files import InputError, atomic_write, read_json
+from gcpo.pipeline.common import EVAL_METHODS
 
 METHODS: tuple[str, ...] = ("sac_her_mega", "bc", "gcpo_no_pretrain", "gcpo_no_curriculum", "gcpo")
 """methods in the order of the paper's Table 2"""
@@ -32,7 +39,25 @@ PAPER_TABLE2_NMR: dict[str, dict[int, tuple[float, float]]] = {
 METRIC_KEYS = ("success_rate_nmr", "success_rate_mr", "mean_length", "mean_smoothness")
 
 
+FIGURES = [
+    ("collect_demos/coverage.png", "PID demonstrations: success over (mu, chi) per speed band"),
+    ("collect_demos/lengths.png", "PID demonstration lengths"),
+    ("refine_demos/iterations.png", "IRPO refinement: coverage and mean length of D^k"),
+    ("pretrain_bc/loss.png", "BC loss curves"),
+    ("train_gcpo/gcpo/success.png", "GCPO: online evaluation success over training"),
+    ("train_gcpo/gcpo/difficulty.png", "GCPO: difficulty of the behavioural goals over training (eq. 7)"),
+    ("train_gcpo/gcpo/goals.png", "GCPO: behavioural goals over training (paper fig. 3c)"),
+    ("train_gcpo/gcpo_no_curriculum/success.png", "GCPO w/o curriculum: online evaluation success"),
+    ("train_gcpo/gcpo_no_pretrain/success.png", "GCPO w/o pre-training: online evaluation success"),
+    ("evaluate/gcpo/achieved_goals.png", "GCPO: achieved goals (paper fig. 3b)"),
+    ("evaluate/bc/achieved_goals.png", "BC: achieved goals"),
+    ("evaluate/sac_her_mega/achieved_goals.png", "SAC+HER+MEGA: achieved goals"),
+]
+"""the report's figures: the file under the plots folder, and its caption"""
+
+
 def mean_std(values: Sequence[float]) -> tuple[float, float]:
+    """Mean and (population) std of ``values`` without None and NaN; NaN, NaN when none is left."""
     v = np.asarray([x for x in values if x is not None and not math.isnan(x)], dtype=float)
     if v.size == 0:
         return float("nan"), float("nan")
@@ -40,6 +65,7 @@ def mean_std(values: Sequence[float]) -> tuple[float, float]:
 
 
 def fmt(ms: tuple[float, float], digits: int = 2, general: bool = False) -> str:
+    """``mean ± std``, or a dash for a NaN mean."""
     m, s = ms
     if math.isnan(m):
         return "–"
@@ -106,3 +132,69 @@ def results_table(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]
                 f"{fmt(a['success_rate_mr'])} | {fmt(a['mean_length'], 1)} | {fmt(a['mean_smoothness'], general=True)} | {int(a['n_seeds'][0])} |"
             )
     return "\n".join(lines)
+
+
+def evaluation_rows(metrics_dir: str | Path, demos: int) -> list[dict[str, Any]]:
+    """One row per (method, seed) of the evaluation metrics under ``metrics_dir`` (``evaluate/<method>.json``;
+    a method without one is left out), labelled with the demonstration level ``demos``; a corrupt
+    file, or none at all, is an :class:`InputError`."""
+    rows = []
+    for method in EVAL_METHODS:
+        f = Path(metrics_dir) / "evaluate" / f"{method}.json"
+        if not f.exists():
+            continue
+        m = read_json(f, "evaluation metrics", keys=["per_seed"])
+        if not isinstance(m["per_seed"], dict):
+            raise InputError(f"{f}: per_seed is not a mapping of seeds to metrics")
+        for seed, r in m["per_seed"].items():
+            if not isinstance(r, dict) or not str(seed).isdigit():
+                raise InputError(f"{f}: per_seed[{seed!r}] is not a seed's metrics")
+            rows.append(dict(r, method=method, demos=demos, seed=int(seed)))
+    if not rows:
+        raise InputError(f"--metrics {metrics_dir}: holds no evaluation metrics (evaluate/<method>.json); run the evaluate stages first")
+    return rows
+
+
+def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds: Sequence[int], plots: str, out: str) -> None:
+    """The stage: the report of the evaluation ``rows`` (:func:`evaluation_rows`) as ``out``, with
+    the figures of :data:`FIGURES` found under ``plots`` copied beside it (``figures/``); only the
+    report's own figures are written or removed there."""
+    agg = aggregate(rows)
+    out_path = Path(out)
+    figdir = out_path.parent / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    links = []
+    for rel, caption in FIGURES:
+        src = Path(plots) / rel
+        dst = figdir / rel.replace("/", "__")
+        if src.exists():
+            atomic_write(dst, lambda tmp, src=src: shutil.copyfile(src, tmp), suffix=".png")
+            links.append(f"![{caption}](figures/{dst.name})\n\n*{caption}*\n")
+        else:
+            dst.unlink(missing_ok=True)
+    n_goals = rows[0]["n_goals"] if rows else 0
+    text = [
+        "# Results",
+        "",
+        f"Goal space **{env.goal_space}**, reward **{env.reward_type}** (delta {env.delta}, N_r {env.n_r}, "
+        f"T_max {env.max_episode_steps}); every method evaluated by `stages/evaluate.py` on the same {n_goals} seeded "
+        f"goals; mean ± std over seeds {seeds}; demonstrations D_E^{demos}. "
+        "The paper's numbers are its Table 2 (hard version, NMR, 5 seeds, 2·10^8 steps on its own simulator); "
+        "ours come from this pipeline's budgets in `params.yaml`.",
+        "",
+        results_table(agg),
+        "",
+        "## The paper's ordering, checked on our numbers (NMR success)",
+        "",
+        *[f"- {line}" for line in ordering_checks(agg, demos=demos)],
+        "",
+        "I_l: mean length of successful episodes [steps]; I_s: control smoothness after Mysore et al. "
+        "(lower is smoother).",
+        "",
+        "## Figures",
+        "",
+        *links,
+    ]
+    body = "\n".join(text) + "\n"
+    atomic_write(out_path, lambda tmp: tmp.write_text(body))
+    print("\n".join(text[:12]))

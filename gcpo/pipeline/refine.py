@@ -1,11 +1,12 @@
-"""IRPO-style demonstration refinement (Gong et al., ICML 2024): D^0 -> D^1 -> ... -> D^K.
+"""Stage ``refine_demos``: IRPO-style demonstration refinement (Gong et al., ICML 2024),
+D^0 -> D^1 -> ... -> D^K.
 
 Iteration k:
 
-1. behavioural cloning on D^{k-1} (:func:`gcpo.pipeline.pretrain_bc`);
-2. value warm-up with the policy frozen (:func:`gcpo.pipeline.warmup_value`);
+1. behavioural cloning on D^{k-1} (:func:`gcpo.pipeline.bc.pretrain_bc`);
+2. value warm-up with the policy frozen (:func:`gcpo.pipeline.warmup.warmup_value`);
 3. KL-regularised PPO against the BC policy, goals uniform on the desired space
-   (:func:`gcpo.pipeline.train_gcpo`, variant ``gcpo_no_curriculum``);
+   (:func:`gcpo.pipeline.train.train_gcpo`, variant ``gcpo_no_curriculum``);
 4. a deterministic rollout of the trained policy on **every grid goal, with the goal pinned**
    through ``reset(options={"goal": g})`` (:func:`gcpo.demos.collect.collect`, all cores);
 5. per goal, the policy's trajectory replaces the demonstration when it succeeds and is
@@ -13,7 +14,7 @@ Iteration k:
    demonstration ever gets longer and no goal is dropped;
 6. chi-mirror augmentation (:func:`gcpo.demos.mirror.mirror_demos`) -> D^k.
 
-The learner code is the pipeline's own (no fork). Everything is resumable: each step of an
+The learner code is the other stages' own (no fork). Everything is resumable: each step of an
 iteration writes its result atomically under ``work_dir``; a rerun skips finished steps,
 finished grid chunks and finished iterations. Nothing under ``work_dir`` is a DVC output.
 """
@@ -26,7 +27,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
-
 
 from gcpo.config import (
     BCParams,
@@ -41,7 +41,11 @@ from gcpo.config import (
     to_dict,
 )
 from gcpo.demos.dataset import DemoSet
-from gcpo.files import staged_dir
+from gcpo.files import staged_dir, write_csv, write_json
+from gcpo.pipeline.bc import pretrain_bc
+from gcpo.pipeline.common import without_wall_clock
+from gcpo.pipeline.train import train_gcpo
+from gcpo.pipeline.warmup import warmup_value
 
 
 @dataclass(frozen=True)
@@ -88,7 +92,6 @@ def refine_demos(
     log: Callable[[str], None] = print,
 ) -> list[IterationResult]:
     """Run K refinement iterations from ``d0``; return D^1..D^K with per-iteration metrics."""
-    from gcpo import pipeline as pl
     from gcpo.demos.collect import collect
     from gcpo.demos.mirror import mirror_demos
 
@@ -116,20 +119,20 @@ def refine_demos(
         if not _done(it / "bc" / "policy.pt"):
             log(f"refine_demos: iteration {k}: BC on {prev.n_trajectories} demonstrations")
             with staged_dir(it / "bc") as tmp:
-                pl.pretrain_bc(demos_dir=str(prev_dir), p=bc_p, env=env, replicate=rep, out_dir=str(tmp))
+                pretrain_bc(demos_dir=str(prev_dir), p=bc_p, env=env, replicate=rep, out_dir=str(tmp))
         if not _done(it / "warmup" / "model.zip"):
             log(f"refine_demos: iteration {k}: value warm-up")
             with staged_dir(it / "warmup") as tmp:
-                pl.warmup_value(bc_dir=str(it / "bc"), p=warm_p, env=env, replicate=rep, out_dir=str(tmp))
+                warmup_value(bc_dir=str(it / "bc"), p=warm_p, env=env, replicate=rep, out_dir=str(tmp))
         if not _done(it / "ppo" / "final_policy.pt"):
             log(f"refine_demos: iteration {k}: KL-PPO for {train_p.ppo.total_steps} steps")
             with staged_dir(it / "ppo") as tmp:
-                pl.train_gcpo(
+                train_gcpo(
                     variant="gcpo_no_curriculum", init_dir=str(it / "warmup"), p=train_p, env=env, replicate=rep,
                     out_dir=str(tmp), stage="refine_demos",
                 )
         log(f"refine_demos: iteration {k}: rolling the policy out on {len(grid)} grid goals")
-        episodes = collect(
+        episodes, _ = collect(
             grid, ("policy", str(it / "ppo" / "final_policy.pt")), env_kwargs=rollout_env,
             seed=refine.seed + k, n_workers=refine.n_workers, chunk_size=refine.chunk_size,
             resume_dir=it / "rollout_chunks", progress=progress, desc=f"refine_demos rollout {k}",
@@ -158,9 +161,9 @@ def refine_demos(
             "ppo_final_eval_success_rate": ppo_metrics.get("final_eval_success_rate"),
             "time_s": round(time.perf_counter() - t0, 1),
         }
-        merged = merged.with_meta(stage="refine_demos", iteration=k, metrics=pl.without_wall_clock(metrics))
+        merged = merged.with_meta(stage="refine_demos", iteration=k, metrics=without_wall_clock(metrics))
         merged.save(final)
-        pl.write_json(it / "metrics.json", metrics)
+        write_json(it / "metrics.json", metrics)
         log(
             f"refine_demos: D^{k}: {metrics['n_trajectories']} trajectories ({metrics['coverage_pct']:.1f} % of the grid), "
             f"length {metrics['length_mean']:.1f}; {metrics['replaced']} replaced, {metrics['added']} added"
@@ -171,6 +174,7 @@ def refine_demos(
 
 
 def d0_metrics(d0: DemoSet, n_grid: int) -> dict[str, Any]:
+    """The metrics row of D^0 beside those of the refined sets (nothing replaced or added)."""
     s = d0.summary()
     return {
         "iteration": 0,
@@ -185,3 +189,25 @@ def d0_metrics(d0: DemoSet, n_grid: int) -> dict[str, Any]:
     }
 
 
+def run(
+    d0: DemoSet, *, refine: RefineParams, collect_params: CollectParams, env: EnvParams, out: str, metrics: str,
+    plots: str, cache: str, progress: bool = True, log: Callable[[str], None] = print,
+) -> None:
+    """The stage: D^1..D^K refined from ``d0`` (work in progress under
+    ``cache/<refine_key>``), each written as ``out/d{k}`` with ``out/index.json``; per-set
+    metrics into ``metrics``, ``iterations.csv`` / ``iterations.png`` into ``plots``."""
+    from gcpo.figures import plot_refinement
+
+    n_grid = len(make_grid(collect_params.grid))
+    work = Path(cache) / refine_key(d0, refine, collect_params, env)
+    results = refine_demos(
+        d0, refine=refine, collect_params=collect_params, env=env, work_dir=work, progress=progress, log=log
+    )
+    with staged_dir(out) as tmp:
+        for r in results:
+            r.demos.save(tmp / f"d{r.k}")
+        write_json(tmp / "index.json", {"iterations": refine.iterations, "sets": [f"d{r.k}" for r in results]})
+    rows = [d0_metrics(d0, n_grid)] + [r.metrics for r in results]
+    write_json(metrics, {f"d{row['iteration']}": row for row in rows})
+    write_csv(Path(plots) / "iterations.csv", rows, ["iteration", "n_trajectories", "coverage_pct", "length_mean", "smoothness_mean", "replaced", "added"])
+    plot_refinement(rows, Path(plots) / "iterations.png")

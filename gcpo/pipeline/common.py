@@ -1,0 +1,88 @@
+"""What every stage body shares: per-stage seeds, progress lines, replicates run in parallel
+processes, metrics without their timings, the flat metrics summary over seeds, and the names of
+the trained variants and evaluated methods."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import sys
+import time
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+STAGE_OFFSETS: dict[str, int] = {
+    "pretrain_bc": 11,
+    "warmup_value": 23,
+    "train_gcpo": 37,
+    "train_sac_her_mega": 53,
+    "refine_demos": 71,
+}
+"""per-stage offsets, so that stages of one replicate draw independent random streams"""
+
+TRAIN_VARIANTS: tuple[str, ...] = ("gcpo", "gcpo_no_curriculum", "gcpo_no_pretrain")
+"""GCPO and its two ablations of the paper's Table 2"""
+EVAL_METHODS: tuple[str, ...] = ("bc", "gcpo", "gcpo_no_curriculum", "gcpo_no_pretrain", "sac_her_mega")
+"""every method the ``evaluate`` stage evaluates and the report tabulates"""
+
+
+def stage_seed(stage: str, replicate: int) -> int:
+    """The seed of ``stage`` for replicate seed ``replicate`` (one seed per stage, from params)."""
+    return int(replicate) * 1000 + STAGE_OFFSETS.get(stage, 0)
+
+
+def log(msg: str) -> None:
+    """Progress for people watching a stage (stderr, flushed)."""
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+WALL_CLOCK_KEYS: frozenset[str] = frozenset({"time_s", "train_time_s", "steps_per_s", "wall_s"})
+"""timings: they go to the stages' metrics files, never into an output a later stage depends on"""
+
+
+def without_wall_clock(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """``metrics`` without its timings, so that the same params write byte-identical outputs
+    (a timing inside ``models/`` or ``data/`` would change the output's hash on every run, and
+    DVC would re-run every stage after it)."""
+    return {k: v for k, v in metrics.items() if k not in WALL_CLOCK_KEYS}
+
+
+def run_replicates(fn: Callable[..., Any], jobs: Sequence[dict[str, Any]], n_workers: int | None = None) -> list[Any]:
+    """Run ``fn(**job)`` for every job, in parallel processes (one per core at most)."""
+    n = min(len(jobs), n_workers or os.cpu_count() or 1)
+    if n <= 1:
+        return [fn(**job) for job in jobs]
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(processes=n, maxtasksperchild=1) as pool:
+        results = [pool.apply_async(_call, (fn, job)) for job in jobs]
+        return [r.get() for r in results]
+
+
+def _call(fn: Callable[..., Any], job: dict[str, Any]) -> Any:
+    import torch
+
+    torch.set_num_threads(1)
+    return fn(**job)
+
+
+def history_rows(results: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Every replicate's ``history`` rows, each with its replicate's seed (for a plot CSV)."""
+    return [dict(r, seed=res["metrics"]["seed"]) for res in results for r in res["history"]]
+
+
+def flat_summary(per_seed: Sequence[Mapping[str, Any]], **extra: Any) -> dict[str, Any]:
+    """Flat metrics for ``dvc metrics``: every numeric key as mean and std over seeds, plus per seed."""
+    out: dict[str, Any] = dict(extra)
+    out["seeds"] = [int(m["seed"]) for m in per_seed]
+    keys = [k for k in per_seed[0] if k != "seed"] if per_seed else []
+    for k in keys:
+        vals = [m.get(k) for m in per_seed]
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+            arr = np.asarray(vals, dtype=float)
+            out[k] = float(arr.mean())
+            out[f"{k}_std"] = float(arr.std())
+        elif all(isinstance(v, str) for v in vals) and len(set(vals)) == 1:
+            out[k] = vals[0]
+    out["per_seed"] = {str(int(m["seed"])): {k: v for k, v in m.items() if k != "seed"} for m in per_seed}
+    return out

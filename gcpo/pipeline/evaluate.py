@@ -1,0 +1,99 @@
+"""Stage ``evaluate``: one method's policies (every seed, in parallel) on the fixed, seeded
+evaluation goals; MR and NMR success both from one NMR rollout per goal (MR: the first step
+within delta)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from gcpo.config import EnvParams, EvaluateParams
+from gcpo.files import write_csv, write_json
+from gcpo.pipeline.common import flat_summary, run_replicates
+
+ACTOR_FILES: dict[str, str] = {
+    "bc": "policy.pt",
+    "gcpo": "final_policy.pt",
+    "gcpo_no_curriculum": "final_policy.pt",
+    "gcpo_no_pretrain": "final_policy.pt",
+    "sac_her_mega": "model.zip",
+}
+"""the file in each seed's model folder that :func:`load_actor` evaluates"""
+
+
+def load_actor(method: str, model_dir: str | Path):
+    """The evaluated actor of a method: an SB3 policy, or a callable on raw observations; a
+    missing or corrupt file is an :class:`gcpo.files.InputError` naming it."""
+    from gcpo.rl.policies import load_policy, load_sb3_model
+
+    path = Path(model_dir) / ACTOR_FILES[method]
+    if method == "sac_her_mega":
+        from stable_baselines3 import SAC
+        from stable_baselines3.common.buffers import DictReplayBuffer
+
+        from gcpo.baselines import SACHERPolicy
+
+        # the replay buffer is not saved; load the actor without rebuilding HER's buffer
+        custom = {"replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1}
+        return SACHERPolicy(load_sb3_model(SAC, path, device="cpu", custom_objects=custom))
+    return load_policy(path)
+
+
+def evaluation_goals(p: EvaluateParams, env: EnvParams) -> np.ndarray:
+    """The fixed, seeded evaluation goals (uniform on the desired space)."""
+    from gcpo.envs import get_goal_space
+
+    return get_goal_space(env.goal_space).sample(np.random.default_rng(p.seed), p.n_goals)
+
+
+def evaluate(*, method: str, model_dir: str, p: EvaluateParams, env: EnvParams, replicate: int) -> dict[str, Any]:
+    """One seed's actor on the evaluation goals: its metrics, and the goals it achieved when successful."""
+    import torch
+
+    from gcpo.rl import evaluate_policy_on_goals, summarize
+
+    torch.set_num_threads(1)
+    goals = evaluation_goals(p, env)
+    t0 = time.perf_counter()
+    res = evaluate_policy_on_goals(
+        load_actor(method, model_dir), goals, env_kwargs=env.env_kwargs(), n_envs=p.n_envs, record_actions=True
+    )
+    s = summarize(res)
+    metrics = {
+        "method": method,
+        "seed": replicate,
+        "n_goals": int(len(goals)),
+        "success_rate_nmr": s["success_rate_nmr"],
+        "success_rate_mr": s["success_rate_mr"],
+        "mean_length": s["length_mean"],
+        "std_length": s["length_std"],
+        "mean_smoothness": s["smoothness_mean"],
+        "std_smoothness": s["smoothness_std"],
+        "termination_reasons": s["termination_reasons"],
+        "time_s": round(time.perf_counter() - t0, 1),
+    }
+    succ = res.success
+    achieved = res.final_achieved[succ]
+    return {"metrics": metrics, "achieved": achieved, "goals": goals, "success": succ}
+
+
+def run(*, method: str, model_dirs: Sequence[Path], p: EvaluateParams, env: EnvParams, seeds: Sequence[int],
+        metrics: str, plots: str) -> None:
+    """The stage: ``method``'s actor of each seed (in ``model_dirs``, in the order of ``seeds``)
+    evaluated; the achieved goals (``achieved.csv``, ``achieved_goals.png``, paper fig. 3b) into
+    ``plots``, the flat metrics (mean and std over seeds, and per seed) into ``metrics``."""
+    from gcpo.figures import plot_achieved_goals
+
+    jobs = [dict(method=method, model_dir=str(d), p=p, env=env, replicate=s) for s, d in zip(seeds, model_dirs)]
+    results = run_replicates(evaluate, jobs)
+    rows = [
+        {"seed": res["metrics"]["seed"], "v": g[0], "mu": g[1], "chi": g[2]}
+        for res in results
+        for g in res["achieved"]
+    ]
+    write_csv(Path(plots) / "achieved.csv", rows, ["seed", "v", "mu", "chi"])
+    plot_achieved_goals(results, Path(plots) / "achieved_goals.png", env.goal_space, title=method)
+    write_json(metrics, flat_summary([res["metrics"] for res in results], method=method))
