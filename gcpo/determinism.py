@@ -5,12 +5,13 @@ machines, what differs is the code path the numerical libraries pick for the CPU
 torch's own vectorised kernels (ATen: ``default``, ``avx2`` or ``avx512``), Intel MKL's BLAS
 (sgemm in every linear layer) and oneDNN. An AVX-512 machine and an AVX2 machine then round the
 same matrix products differently in the last bits, and over a training of millions of updates
-those bits become different policies. (JSBSim, the PID demonstrators and numpy's transcendental
-functions were measured to agree across these code paths: the demonstration set D^0 is
-byte-identical with and without the pin.)
+those bits become different policies. (JSBSim, the PID demonstrators and the demonstration
+sets they fly use none of these libraries' matrix kernels, so D^0 does not depend on the pin.)
 
 :func:`pin_cpu_isa` asks all three libraries for their AVX2 code paths, which every x86-64 CPU
-of the last decade has, so two such machines follow the same arithmetic. It only sets what the
+of the last decade has, so that an AVX-512 machine follows the arithmetic of an AVX2 one
+(a machine whose libraries take yet another path, another vendor's CPU or another build, may
+still round differently). It only sets what the
 user has not set, and must run before torch executes its first operation (it runs when
 :mod:`gcpo` is imported). ``GCPO_NATIVE_ISA=1`` skips it: the libraries then use the widest
 path of the CPU (on AVX-512 machines somewhat different results, not better ones).
