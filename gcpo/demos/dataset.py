@@ -154,6 +154,12 @@ def goal_key(goal: Iterable[float]) -> tuple[float, float, float]:
 
 
 # ---------------------------------------------------------------------------- the set
+def fraction_size(n: int, frac: float) -> int:
+    """How many of ``n`` trajectories :meth:`DemoSet.fraction` keeps: ``round(frac * n)``, at
+    least one (none of none)."""
+    return min(n, max(1, int(round(frac * n)))) if n else 0
+
+
 @dataclass(frozen=True, eq=False)
 class DemoSet:
     """A set of successful demonstrations and the record of every goal tried.
@@ -339,7 +345,7 @@ class DemoSet:
             raise ValueError(f"frac={frac} must lie in (0, 1]")
         rng = np.random.default_rng(rng) if not isinstance(rng, np.random.Generator) else rng
         n = self.n_trajectories
-        k = min(n, max(1, int(round(frac * n)))) if n else 0
+        k = fraction_size(n, frac)
         return self.subset(np.sort(rng.choice(n, size=k, replace=False)) if k else [])
 
     def merge(self, other: "DemoSet") -> tuple["DemoSet", dict[str, int]]:

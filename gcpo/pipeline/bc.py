@@ -23,17 +23,18 @@ def demos_path(root: Path, k: int) -> Path:
 def check_demos(root: Path, p: BCParams) -> Path:
     """The set ``p.demos`` names under ``root``, checked to exist, to load, and to keep at least
     two demonstrations at ``p.fraction``; :class:`ParamsError` naming the key otherwise."""
-    from gcpo.demos.dataset import DemoSet
+    from gcpo.demos.dataset import DemoSet, fraction_size
 
     src = demos_path(root, p.demos)
     if not src.exists():
-        have = sorted(int(d.name[1:]) for d in [root / "d0", *sorted((root / "refined").glob("d*"))] if d.is_dir() and d.name[1:].isdigit())
+        sets = [root / "d0", *sorted((root / "refined").glob("d*"))]
+        have = sorted(int(d.name[1:]) for d in sets if d.is_dir() and d.name[1:].isdigit())
         raise ParamsError(
             f"pretrain_bc.demos = {p.demos} names {src}, which does not exist; allowed: one of {have} "
             f"(0 = D^0, 1..refine_demos.iterations = the refined sets)"
         )
     n_total = DemoSet.load(src).n_trajectories  # checks the set before any work
-    n_used = min(n_total, max(1, int(round(p.fraction * n_total)))) if n_total else 0
+    n_used = fraction_size(n_total, p.fraction)
     if n_used < 2:
         raise ParamsError(
             f"pretrain_bc.fraction = {p.fraction} keeps {n_used} of the {n_total} demonstrations in {src}; "
