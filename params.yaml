@@ -41,7 +41,7 @@ refine_demos:             # IRPO: D^0 -> D^1 -> ... -> D^K (each iteration: BC, 
     lr: 0.001
     patience: 3
     min_delta: 0.005
-    n_envs: 16              # speed only
+    n_envs: 16              # envs per rollout (n_envs x n_steps transitions per update)
     n_steps: 256
     batch_size: 1024
     n_epochs: 5
@@ -53,7 +53,7 @@ refine_demos:             # IRPO: D^0 -> D^1 -> ... -> D^K (each iteration: BC, 
     sde_sample_freq: -1
   ppo:                    # KL-PPO, goals uniform on the desired space
     total_steps: 500000
-    n_envs: 16              # speed only
+    n_envs: 16              # envs per rollout (n_envs x n_steps transitions per update)
     n_steps: 256
     batch_size: 1024
     n_epochs: 5
@@ -90,7 +90,7 @@ warmup_value:             # value net on online rollouts, policy frozen (appendi
   lr: 0.001
   patience: 3
   min_delta: 0.005
-  n_envs: 16              # speed only
+  n_envs: 16              # envs per rollout (n_envs x n_steps transitions per round)
   n_steps: 256
   batch_size: 1024
   n_epochs: 5
@@ -104,7 +104,7 @@ warmup_value:             # value net on online rollouts, policy frozen (appendi
 train_gcpo:               # KL-regularised PPO + online self-curriculum (Algorithm 1)
   ppo:
     total_steps: 1600000
-    n_envs: 16              # speed only
+    n_envs: 16              # envs per rollout (n_envs x n_steps transitions per update)
     n_steps: 256
     batch_size: 1024
     n_epochs: 5

@@ -1,10 +1,12 @@
 """Env throughput against the raw JSBSim ceiling, measured in the same run.
 
-Prints JSON (also written to ``benchmarks/results/env_throughput.json`` with the machine,
-``record.py``): raw F-16 ``run()`` calls/s, the ceiling in agent steps/s (calls/s / substeps), the
-env's agent steps/s with random actions *including* resets, and their ratio.
+The two measurements alternate in ``--rounds`` short slices, so that the drift of a shared
+machine hits both alike. Prints JSON (also written to ``benchmarks/results/env_throughput.json``
+with the machine, ``record.py``): raw F-16 ``run()`` calls/s, the ceiling in agent steps/s
+(calls/s / substeps), the env's agent steps/s with random actions *including* resets, their
+ratio (over all rounds, and the median and range of the rounds' ratios).
 
-    python benchmarks/env_throughput.py [--seconds 5]
+    python benchmarks/env_throughput.py [--seconds 10] [--rounds 10]
 """
 
 from __future__ import annotations
@@ -16,58 +18,96 @@ import numpy as np
 import record
 
 
-def raw_run_rate(seconds: float) -> float:
-    from gcpo.envs.sim import JSBSimF16
+class RawRun:
+    """The ceiling: one F-16 holding its trim, ``run()`` called in a tight loop."""
 
-    sim = JSBSimF16()
-    sim.reset()
-    for node, v in zip(sim._action_nodes, sim.trim_action):
-        node.set_double_value(float(v))
-    run = sim.fdm.run
-    n = 0
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        for _ in range(600):
-            run()
-        n += 600
-    return n / (time.perf_counter() - t0)
+    def __init__(self) -> None:
+        from gcpo.envs.sim import JSBSimF16
+
+        self.sim = JSBSimF16()
+        self.sim.reset()
+        for node, v in zip(self.sim._action_nodes, self.sim.trim_action):
+            node.set_double_value(float(v))
+
+    def run_for(self, seconds: float) -> tuple[int, float]:
+        """(``run()`` calls, seconds) of about ``seconds`` of calls."""
+        run = self.sim.fdm.run
+        n = 0
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            for _ in range(600):
+                run()
+            n += 600
+        return n, time.perf_counter() - t0
+
+
+class EnvRun:
+    """The env on random actions (uniform in the action box), resetting when an episode ends."""
+
+    def __init__(self, seed: int = 0) -> None:
+        from gcpo.envs import VelocityVectorControlEnv
+
+        self.env = VelocityVectorControlEnv("hard", "NMR")
+        rng = np.random.default_rng(seed)
+        self.actions = rng.uniform(self.env.action_space.low, self.env.action_space.high, size=(100_000, 4)).astype(
+            np.float32
+        )
+        self.env.reset(seed=seed)
+        self.k = 0
+        self.episodes = 0
+
+    def run_for(self, seconds: float) -> tuple[int, float]:
+        """(agent steps, seconds) of about ``seconds`` of steps, resets included."""
+        env, acts = self.env, self.actions
+        n = 0
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            for _ in range(200):
+                _, _, term, trunc, _ = env.step(acts[self.k % len(acts)])
+                self.k += 1
+                n += 1
+                if term or trunc:
+                    env.reset()
+                    self.episodes += 1
+        return n, time.perf_counter() - t0
 
 
 def env_rate(seconds: float, seed: int = 0) -> tuple[float, int]:
-    from gcpo.envs import VelocityVectorControlEnv
-
-    env = VelocityVectorControlEnv("hard", "NMR")
-    rng = np.random.default_rng(seed)
-    actions = rng.uniform(env.action_space.low, env.action_space.high, size=(100_000, 4))
-    env.reset(seed=seed)
-    n = episodes = 0
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        for _ in range(200):
-            _, _, term, trunc, _ = env.step(actions[n % len(actions)])
-            n += 1
-            if term or trunc:
-                env.reset()
-                episodes += 1
-    return n / (time.perf_counter() - t0), episodes
+    """(agent steps/s, episodes reset) of the env alone for ``seconds``."""
+    e = EnvRun(seed)
+    n, t = e.run_for(seconds)
+    return n / t, e.episodes
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--seconds", type=float, default=5.0, help="seconds per measurement")
+    ap.add_argument("--seconds", type=float, default=10.0, help="seconds of each measurement, in all")
+    ap.add_argument("--rounds", type=int, default=10, help="slices the two measurements alternate in")
     record.add_arguments(ap)
     args = ap.parse_args(argv)
-    raw = raw_run_rate(args.seconds)
-    ceiling = raw / 6.0
-    env, episodes = env_rate(args.seconds)
-    raw2 = raw_run_rate(args.seconds / 2)  # again, to see the drift of a shared machine
-    ceiling = (raw + raw2) / 2 / 6.0
+    raw, env = RawRun(), EnvRun()
+    raw.run_for(0.2), env.run_for(0.2)  # warm both up
+    # interleaved in short slices, so that the drift of a shared machine hits both alike
+    slice_s = args.seconds / args.rounds
+    raw_n = raw_t = env_n = env_t = 0.0
+    ratios = []
+    for _ in range(args.rounds):
+        rn, rt = raw.run_for(slice_s)
+        en, et = env.run_for(slice_s)
+        raw_n, raw_t, env_n, env_t = raw_n + rn, raw_t + rt, env_n + en, env_t + et
+        ratios.append((en / et) / (rn / rt / 6.0))
+    ceiling = raw_n / raw_t / 6.0
+    rate = env_n / env_t
     out = {
-        "raw_jsbsim_run_calls_per_s": round((raw + raw2) / 2, 1),
+        "raw_jsbsim_run_calls_per_s": round(raw_n / raw_t, 1),
         "ceiling_agent_steps_per_s": round(ceiling, 1),
-        "env_agent_steps_per_s": round(env, 1),
-        "env_episodes_reset": episodes,
-        "ratio_env_to_ceiling": round(env / ceiling, 3),
+        "env_agent_steps_per_s": round(rate, 1),
+        "env_episodes_reset": env.episodes,
+        "ratio_env_to_ceiling": round(rate / ceiling, 3),
+        "ratio_per_round_median": round(float(np.median(ratios)), 3),
+        "ratio_per_round_min_max": [round(min(ratios), 3), round(max(ratios), 3)],
+        "rounds": args.rounds,
+        "target_ratio_env_to_ceiling": 0.8,
         "reference_flycraft_steps_per_s": [700, 1050],
     }
     record.save("env_throughput", out, args)

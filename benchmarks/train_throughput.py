@@ -6,8 +6,12 @@ when ``use_sde`` is on); runs alternate
 (plain, gcpo, plain, gcpo, ...) so that the drift of a shared machine hits both alike. GCPO's
 cost includes the KL term and the curriculum: its periodic online evaluations (N goals every
 ``eval_freq`` steps, from ``train_gcpo.curriculum``), the mixture fits and the goal sampling.
+Between the trainings, the same run measures the env alone, as ``env_throughput.py`` does (one
+env, random actions, resets included) and as the training steps it (``train_gcpo.ppo.n_envs``
+envs in the training vec env, random actions), so the ratios compare figures of one sitting.
 Prints JSON (also written to ``benchmarks/results/train_throughput.json`` with the machine,
-``record.py``): env steps/s of each (training steps / wall time) and the overhead.
+``record.py``): env steps/s of each learner (training steps / wall time), the overhead of
+KL-PPO + curriculum over plain PPO, and the ratios of training to env-only rates.
 
     python benchmarks/train_throughput.py [--steps 200000] [--repeats 2]
 """
@@ -59,27 +63,51 @@ def run_once(kind: str, steps: int, seed: int) -> float:
     return model.num_timesteps / (time.perf_counter() - t0)
 
 
+def _mean(xs: list[float]) -> float:
+    return sum(xs) / len(xs)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=200_000)
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--env-seconds", type=float, default=5.0, help="seconds per env-only measurement")
     record.add_arguments(ap)
     args = ap.parse_args(argv)
-    rates: dict[str, list[float]] = {"plain": [], "gcpo": []}
+    from env_throughput import env_rate
+    from train_scaling import env_rate as vec_env_rate  # the training's vec env, in this process
+
+    from gcpo.config import TrainParams, load_section
+
+    n_envs = load_section(TrainParams, "train_gcpo").ppo.n_envs
+
+    rates: dict[str, list[float]] = {"plain": [], "gcpo": [], "env": [], "vec_env": []}
     for r in range(args.repeats):
         for kind in ("plain", "gcpo"):
             rates[kind].append(run_once(kind, args.steps, seed=r))
             print(f"{kind} run {r}: {rates[kind][-1]:.0f} steps/s", file=sys.stderr, flush=True)
-    plain = sum(rates["plain"]) / len(rates["plain"])
-    gcpo = sum(rates["gcpo"]) / len(rates["gcpo"])
+        rates["env"].append(env_rate(args.env_seconds, seed=r)[0])
+        rates["vec_env"].append(vec_env_rate(1, args.env_seconds, n_envs=n_envs))
+        print(f"env-only {r}: {rates['env'][-1]:.0f} (one env), {rates['vec_env'][-1]:.0f} (vec env) steps/s",
+              file=sys.stderr, flush=True)  # fmt: skip
+    plain, gcpo = _mean(rates["plain"]), _mean(rates["gcpo"])
+    env, vec = _mean(rates["env"]), _mean(rates["vec_env"])
     out = {
         "steps_per_run": args.steps,
         "plain_ppo_steps_per_s": [round(x, 1) for x in rates["plain"]],
         "kl_ppo_curriculum_steps_per_s": [round(x, 1) for x in rates["gcpo"]],
+        "env_only_steps_per_s": [round(x, 1) for x in rates["env"]],
+        "vec_env_only_steps_per_s": [round(x, 1) for x in rates["vec_env"]],
         "plain_ppo_mean": round(plain, 1),
         "kl_ppo_curriculum_mean": round(gcpo, 1),
+        "env_only_mean": round(env, 1),
+        "vec_env_only_mean": round(vec, 1),
         "overhead_pct": round(100.0 * (plain / gcpo - 1.0), 1),
-        "limit_pct": 15.0,
+        "limit_pct": 10.0,
+        "ratio_kl_ppo_to_plain_ppo": round(gcpo / plain, 3),
+        "ratio_kl_ppo_to_env": round(gcpo / env, 3),
+        "ratio_kl_ppo_to_vec_env": round(gcpo / vec, 3),
+        "target_ratio_kl_ppo_to_env": 0.7,
     }
     record.save("train_throughput", out, args)
     return 0

@@ -35,6 +35,8 @@ from gymnasium import spaces
 N_FEATURES = 19
 """length of the encoded observation"""
 
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+
 
 def _encode_one(s: np.ndarray, g: np.ndarray) -> np.ndarray:
     """:func:`encode_observation` for one observation, in scalar math (the per-step hot path)."""
@@ -60,8 +62,14 @@ def encode_observation(obs: Mapping[str, np.ndarray]) -> np.ndarray:
     One observation takes a scalar fast path; it gives the same float32 features as the batched
     numpy path (tested), so BC on stored batches and PPO stepping one env at a time agree.
     """
-    s = np.asarray(obs["observation"], dtype=np.float64)
-    g = np.asarray(obs["desired_goal"], dtype=np.float64)
+    s, g = obs["observation"], obs["desired_goal"]
+    if (
+        type(s) is np.ndarray and type(g) is np.ndarray and s.shape == (8,) and g.shape == (3,)
+        and s.dtype in _FLOATS and g.dtype in _FLOATS
+    ):  # fmt: skip
+        return _encode_one(s, g)  # tolist() gives the float64 values exactly
+    s = np.asarray(s, dtype=np.float64)
+    g = np.asarray(g, dtype=np.float64)
     if s.shape == (8,) and g.shape == (3,):
         return _encode_one(s, g)
     phi, theta, psi, v, mu, chi, p, h = (s[..., i] for i in range(8))

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -183,3 +183,28 @@ def goal_distance_scalar(
     dot = u[0] * w[0] + u[1] * w[1] + u[2] * w[2]
     angle = math.degrees(math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), dot))
     return params.w_v * abs(v - vg) / params.sigma_v + params.w_d * angle / params.sigma_d
+
+
+def distance_to(
+    vg: float, mug: float, chig: float, params: DistanceParams = DistanceParams()
+) -> Callable[[float, float, float], float]:
+    """``goal_distance_scalar(v, mu, chi, vg, mug, chig, params)`` as a function of ``(v, mu, chi)``
+    alone, with the goal's unit vector computed once: the same operations on the same floats, so
+    the same result bit for bit (the env's per-step distance to its episode's goal)."""
+    r = math.pi / 180.0
+    cg, sg = math.cos(mug * r), math.sin(mug * r)
+    w0, w1, w2 = cg * math.cos(chig * r), cg * math.sin(chig * r), sg
+    w_v, w_d, sigma_v, sigma_d = params.w_v, params.w_d, params.sigma_v, params.sigma_d
+    cos, sin, atan2, sqrt, degrees = math.cos, math.sin, math.atan2, math.sqrt, math.degrees
+
+    def distance(v: float, mu: float, chi: float) -> float:
+        cm, sm = cos(mu * r), sin(mu * r)
+        u0, u1 = cm * cos(chi * r), cm * sin(chi * r)
+        cx = u1 * w2 - sm * w1
+        cy = sm * w0 - u0 * w2
+        cz = u0 * w1 - u1 * w0
+        dot = u0 * w0 + u1 * w1 + sm * w2
+        angle = degrees(atan2(sqrt(cx * cx + cy * cy + cz * cz), dot))
+        return w_v * abs(v - vg) / sigma_v + w_d * angle / sigma_d
+
+    return distance

@@ -7,7 +7,8 @@ trimmed commands, the engine restarted, and ten initialisation passes in JSBSim'
 (what the trim's last iteration does, so the flight-control filters and the engine start
 settled). A reset runs no trim, and every episode of every simulator starts from the
 bit-identical state. Property reads and writes go through cached ``FGPropertyNode`` handles
-rather than string lookups.
+rather than string lookups, and :meth:`JSBSimF16.step_values` steps on plain floats (the env's
+per-step path: no arrays built; the same numbers as :meth:`JSBSimF16.step`).
 """
 
 from __future__ import annotations
@@ -90,6 +91,10 @@ class JSBSimF16:
         pm = self.fdm.get_property_manager()
         self._state_nodes = [pm.get_node(p.name, True) for p in STATE_PROPS]
         self._action_nodes = [pm.get_node(p.name, True) for p in ACTION_PROPS]
+        # bound methods, looked up once (the per-step path calls them 12 times a step)
+        self._state_getters = [n.get_double_value for n in self._state_nodes]
+        self._action_setters = [n.set_double_value for n in self._action_nodes]
+        self._run = self.fdm.run
         self._set_ic()
         self.fdm["propulsion/set-running"] = -1
         if not self.fdm.run_ic():
@@ -159,30 +164,47 @@ class JSBSimF16:
         self._restore_trim()
         return self.state()
 
+    def reset_values(self) -> list[float]:
+        """:meth:`reset`, with the state as a list of 8 floats (the env's path)."""
+        self._restore_trim()
+        return self.state_values()
+
     def state(self) -> np.ndarray:
-        n = self._state_nodes
-        phi, theta, psi, vt, gamma, psi_gt, p, h = (x.get_double_value() for x in n)
-        return np.array(
-            [
-                phi * _RAD,
-                theta * _RAD,
-                (psi * _RAD + 180.0) % 360.0 - 180.0,
-                vt * FT_TO_M,
-                gamma * _RAD,
-                (psi_gt * _RAD + 180.0) % 360.0 - 180.0,
-                p * _RAD,
-                h,
-            ],
-            dtype=np.float64,
-        )
+        return np.array(self.state_values(), dtype=np.float64)
+
+    def state_values(self) -> list[float]:
+        """The state vector as a list of 8 plain floats (the same numbers as :meth:`state`)."""
+        g = self._state_getters
+        phi, theta, psi, vt, gamma, psi_gt, p, h = g[0](), g[1](), g[2](), g[3](), g[4](), g[5](), g[6](), g[7]()
+        return [
+            phi * _RAD,
+            theta * _RAD,
+            (psi * _RAD + 180.0) % 360.0 - 180.0,
+            vt * FT_TO_M,
+            gamma * _RAD,
+            (psi_gt * _RAD + 180.0) % 360.0 - 180.0,
+            p * _RAD,
+            h,
+        ]
 
     def step(self, action: np.ndarray) -> np.ndarray:
-        for node, value in zip(self._action_nodes, action):
-            node.set_double_value(float(value))
-        run = self.fdm.run
+        a0, a1, a2, a3 = (float(value) for value in action)
+        return np.array(self.step_values(a0, a1, a2, a3), dtype=np.float64)
+
+    def step_values(self, aileron: float, elevator: float, rudder: float, throttle: float) -> list[float]:
+        """:meth:`step` on the 4 commands as plain floats, with the state as a list of 8 floats.
+
+        The env's per-step path: no arrays built, the same numbers as :meth:`step`.
+        """
+        set_a, set_e, set_r, set_t = self._action_setters
+        set_a(aileron)
+        set_e(elevator)
+        set_r(rudder)
+        set_t(throttle)
+        run = self._run
         for _ in range(self.substeps):
             run()
-        return self.state()
+        return self.state_values()
 
     def get(self, name: str) -> float:
         """Read any JSBSim property (for diagnostics and tests)."""

@@ -19,7 +19,7 @@ from gcpo.envs.goals import (
     GoalSpace,
     get_goal_space,
     goal_distance,
-    goal_distance_scalar,
+    distance_to,
 )
 from gcpo.envs.props import ACTION_HIGH, ACTION_LOW, STATE_HIGH, STATE_LOW
 from gcpo.envs.sim import JSBSimF16, Simulator
@@ -28,10 +28,9 @@ RewardType = Literal["MR", "NMR"]
 REWARD_TYPES: tuple[str, ...] = ("MR", "NMR")
 TERMINATION_REASONS: tuple[str, ...] = ("success", "timeout", "crash", "extreme_state", "sim_diverged")
 
-_ACT_LOW64 = ACTION_LOW.astype(np.float64)
-_ACT_HIGH64 = ACTION_HIGH.astype(np.float64)
-_STATE_LOW64 = STATE_LOW.astype(np.float64)
-_STATE_HIGH64 = STATE_HIGH.astype(np.float64)
+_STATE_LOWS = tuple(STATE_LOW.tolist())
+_STATE_HIGHS = tuple(STATE_HIGH.tolist())
+(_A0_LOW, _A1_LOW, _A2_LOW, _A3_LOW), (_A0_HIGH, _A1_HIGH, _A2_HIGH, _A3_HIGH) = ACTION_LOW.tolist(), ACTION_HIGH.tolist()
 
 GoalSource = Callable[[np.random.Generator], "np.ndarray | None"]
 
@@ -396,9 +395,11 @@ class VelocityVectorControlEnv(gym.Env):
         )
         self.action_space = spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32)
         self._goal = np.zeros(3, dtype=np.float64)
-        self._goal_list = [0.0, 0.0, 0.0]
+        self._distance = distance_to(0.0, 0.0, 0.0, distance)  # d(v, mu, chi) to the episode's goal
         self._goal32 = np.zeros(3, dtype=np.float32)
-        self._state = np.zeros(8, dtype=np.float64)
+        self._state = [0.0] * 8  # the last finite state, plain floats
+        # JSBSimF16's float paths (any other Simulator goes through its protocol's arrays)
+        self._step_values = getattr(self.sim, "step_values", None) if isinstance(self.sim, JSBSimF16) else None
         self._steps = 0
         self._under = 0
         self._recent = _NAN3 * self.n_r
@@ -455,43 +456,46 @@ class VelocityVectorControlEnv(gym.Env):
             name = "the sampled goal"
         goal = self._check_goal(goal, name)
         self._goal = goal
-        self._goal_list = goal.tolist()
+        self._distance = distance_to(*goal.tolist(), self.distance_params)
         self._goal32 = goal.astype(np.float32)
-        self._state = self.sim.reset()
+        if self._step_values is not None:
+            self._state = self.sim.reset_values()  # type: ignore[attr-defined]
+        else:
+            self._state = np.asarray(self.sim.reset(), dtype=np.float64).tolist()
         self._steps = 0
         self._under = 0
         self._recent = _NAN3 * self.n_r
         self._done = False
         self._was_reset = True
-        d = self._distance(*self._state[3:6].tolist())
+        d = self._distance(*self._state[3:6])
         return self._obs(), {"distance": d, "goal": self._goal.copy()}
 
     def step(self, action):
         if self._done:
             self._refuse_step()
-        # the fast path: SB3's float32 (4,) arrays, float64 arrays, lists of 4 floats
-        if type(action) is np.ndarray:
-            a = action
-        elif type(action) is list and len(action) == 4 and _BOOL_TYPES.isdisjoint(map(type, action)):
-            try:
-                a = np.asarray(action)  # other objects inside are caught below
-            except (ValueError, TypeError):  # ragged
-                a = self._check_action(action)
+        # the fast path: SB3's float32 (4,) arrays and float64 ones, as plain floats (exact)
+        if type(action) is np.ndarray and action.shape == _SHAPE4 and (action.dtype is _F32 or action.dtype is _F64):
+            a0, a1, a2, a3 = action.tolist()
         else:
-            a = self._check_action(action)
-        if a.shape != _SHAPE4 or (a.dtype is not _F32 and a.dtype is not _F64):
-            a = self._check_action(action)
-        if not np.isfinite(a).all():
+            a0, a1, a2, a3 = self._action_array(action).tolist()
+        if not math.isfinite(a0 + a1 + a2 + a3) and not all(map(math.isfinite, (a0, a1, a2, a3))):
             raise ValueError(
                 f"action={_short(action)} contains NaN or infinite values; allowed: finite numbers "
                 f"(values outside [{ACTION_LOW.tolist()}, {ACTION_HIGH.tolist()}] are clipped)"
             )
-        a = np.minimum(np.maximum(a, _ACT_LOW64), _ACT_HIGH64)
-        state = self.sim.step(a)
+        # clipped to the action box as np.minimum(np.maximum(a, low), high) clips (a value equal to a
+        # bound gives the bound: -0.0 at a bound of 0.0 gives 0.0)
+        a0 = _A0_LOW if a0 <= _A0_LOW else _A0_HIGH if a0 >= _A0_HIGH else a0
+        a1 = _A1_LOW if a1 <= _A1_LOW else _A1_HIGH if a1 >= _A1_HIGH else a1
+        a2 = _A2_LOW if a2 <= _A2_LOW else _A2_HIGH if a2 >= _A2_HIGH else a2
+        a3 = _A3_LOW if a3 <= _A3_LOW else _A3_HIGH if a3 >= _A3_HIGH else a3
+        if self._step_values is not None:
+            state = self._step_values(a0, a1, a2, a3)
+        else:  # any other Simulator: the protocol's array in, array out
+            state = np.asarray(self.sim.step(np.array([a0, a1, a2, a3], dtype=np.float64)), dtype=np.float64).tolist()
         self._steps += 1
         reason: str | None = None
-        # plain floats from here on (math on numpy scalars is slower)
-        phi, theta, psi, v, mu, chi, p, h = state.tolist()
+        phi, theta, psi, v, mu, chi, p, h = state  # plain floats (math on numpy scalars is slower)
         if not math.isfinite(phi + theta + psi + v + mu + chi + p + h):
             reason = "sim_diverged"  # keep the last finite state for the observation
             d = float("nan")
@@ -620,6 +624,21 @@ class VelocityVectorControlEnv(gym.Env):
             raise RuntimeError("step() called before reset(); call reset() first")
         raise RuntimeError("step() called on a finished episode; call reset() first")
 
+    def _action_array(self, action: Any) -> np.ndarray:
+        """An action that is not a float32 or float64 array of shape (4,) as such an array (or raises)."""
+        if type(action) is list and len(action) == 4 and _BOOL_TYPES.isdisjoint(map(type, action)):
+            try:
+                a = np.asarray(action)  # other objects inside are caught below
+            except (ValueError, TypeError):  # ragged
+                return self._check_action(action)
+        elif type(action) is np.ndarray:
+            a = action
+        else:
+            return self._check_action(action)
+        if a.shape != _SHAPE4 or (a.dtype is not _F32 and a.dtype is not _F64):
+            a = self._check_action(action)
+        return a
+
     def _check_action(self, action: Any) -> np.ndarray:
         """The slow path of ``step``'s action check: any other dtype or shape (raises, or a float64 array)."""
         allowed = "4 real numbers (aileron, elevator, rudder, throttle), an array of shape (4,) or a list"
@@ -663,11 +682,18 @@ class VelocityVectorControlEnv(gym.Env):
         return np.frombuffer(self._recent_bytes(info, name), dtype="<f8")
 
     # ------------------------------------------------------------------ helpers
-    def _distance(self, v: float, mu: float, chi: float) -> float:
-        """``d`` between the velocity vector ``(v, mu, chi)`` (plain floats) and the goal."""
-        g0, g1, g2 = self._goal_list
-        return goal_distance_scalar(v, mu, chi, g0, g1, g2, self.distance_params)
-
     def _obs(self) -> dict[str, np.ndarray]:
-        state = np.minimum(np.maximum(self._state, _STATE_LOW64), _STATE_HIGH64).astype(np.float32)
+        # clipped to the state bounds in float64 (as np.minimum(np.maximum(s, low), high)), then
+        # rounded to float32; unrolled, the per-step path
+        x0, x1, x2, x3, x4, x5, x6, x7 = self._state
+        (l0, l1, l2, l3, l4, l5, l6, l7), (h0, h1, h2, h3, h4, h5, h6, h7) = _STATE_LOWS, _STATE_HIGHS
+        state = np.array(
+            [
+                l0 if x0 <= l0 else h0 if x0 >= h0 else x0, l1 if x1 <= l1 else h1 if x1 >= h1 else x1,
+                l2 if x2 <= l2 else h2 if x2 >= h2 else x2, l3 if x3 <= l3 else h3 if x3 >= h3 else x3,
+                l4 if x4 <= l4 else h4 if x4 >= h4 else x4, l5 if x5 <= l5 else h5 if x5 >= h5 else x5,
+                l6 if x6 <= l6 else h6 if x6 >= h6 else x6, l7 if x7 <= l7 else h7 if x7 >= h7 else x7,
+            ],
+            dtype=np.float32,
+        )  # fmt: skip
         return {"observation": state, "achieved_goal": state[3:6].copy(), "desired_goal": self._goal32.copy()}

@@ -282,6 +282,22 @@ class KLRegularizedPPO(PPO):
         with th.no_grad():
             return gaussian_kl(self.reference_policy.get_distribution(obs_t), self.policy.get_distribution(obs_t))
 
+    # ------------------------------------------------------------------ the rollouts
+    def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps: int) -> bool:  # type: ignore[override]
+        """SB3's ``collect_rollouts``, with the policy's forward pass done by
+        :func:`gcpo.rl.policies.rollout_forward` where that is exact (the same actions, values,
+        log-probabilities and random numbers, in less time); SB3's own otherwise."""
+        from gcpo.rl.policies import rollout_forward
+
+        fast = rollout_forward(self.policy)
+        if fast is None:
+            return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        self.policy.forward = fast  # type: ignore[method-assign]  # an instance attribute: module calls use it
+        try:
+            return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        finally:
+            del self.policy.forward
+
     # ------------------------------------------------------------------ the update
     def train(self) -> None:
         """SB3 ``PPO.train`` (2.2.1) with the KL term added to every minibatch's loss."""

@@ -11,12 +11,14 @@ controller spec).
 
 from __future__ import annotations
 
+import math
 import zipfile
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import torch as th
+from torch.nn import functional as F
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
@@ -89,6 +91,111 @@ def deterministic_actor(policy: Any) -> Callable[[th.Tensor], th.Tensor] | None:
         return policy.action_net(policy.mlp_extractor.forward_actor(features))
 
     return actor
+
+
+_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
+
+
+def _mlp_ops(net: th.nn.Module) -> list[tuple[th.Tensor, th.Tensor] | None] | None:
+    """An ``nn.Sequential`` of ``Linear`` and ``Tanh`` layers as ``(weight, bias)`` / ``None``
+    (tanh) steps, or None for any other network."""
+    if type(net) is not th.nn.Sequential:
+        return None
+    ops: list[tuple[th.Tensor, th.Tensor] | None] = []
+    for layer in net:
+        if type(layer) is th.nn.Linear and layer.bias is not None:
+            ops.append((layer.weight, layer.bias))
+        elif type(layer) is th.nn.Tanh:
+            ops.append(None)
+        else:
+            return None
+    return ops
+
+
+def _run_mlp(ops: list[tuple[th.Tensor, th.Tensor] | None], x: th.Tensor) -> th.Tensor:
+    for op in ops:
+        x = th.tanh(x) if op is None else F.linear(x, op[0], op[1])
+    return x
+
+
+def rollout_forward(policy: Any) -> Callable[..., tuple[th.Tensor, th.Tensor, th.Tensor]] | None:
+    """``policy.forward`` (actions, values, log-probabilities) as the same tensor operations without
+    SB3's module and distribution objects, or None where that is not exact.
+
+    For SB3 2.2's ``ActorCriticPolicy`` on a ``Box`` observation with flatten features, MLPs of
+    ``Linear`` and ``Tanh`` layers, and a diagonal Gaussian or gSDE action distribution
+    (full std, no squashing, no ``expln``, no learned features): the operations of
+    ``ActorCriticPolicy.forward`` in the same order on the same tensors, so the results and the
+    random numbers drawn are bit for bit the same (tested), at about 60 % of the time for the
+    16 rows of a rollout step. It reads the parameters and gSDE's exploration matrices at each
+    call, so it stays valid as they change. Call it under ``torch.no_grad()`` (it builds no
+    distribution object, so ``policy.action_dist`` is left as the last SB3 call left it).
+    """
+    from gymnasium import spaces
+    from stable_baselines3.common.distributions import DiagGaussianDistribution, StateDependentNoiseDistribution
+    from stable_baselines3.common.torch_layers import FlattenExtractor, MlpExtractor
+
+    if not isinstance(policy, ActorCriticPolicy) or policy.squash_output:
+        return None
+    cls = type(policy)
+    for name in ("forward", "extract_features", "_get_action_dist_from_latent"):
+        if getattr(cls, name) is not getattr(ActorCriticPolicy, name):
+            return None  # a subclass that computes otherwise
+    if type(policy.observation_space) is not spaces.Box or type(policy.action_space) is not spaces.Box:
+        return None
+    extractors = [policy.features_extractor] if policy.share_features_extractor else [
+        policy.pi_features_extractor, policy.vf_features_extractor]  # fmt: skip
+    if any(type(e) is not FlattenExtractor or e.flatten.start_dim != 1 or e.flatten.end_dim != -1 for e in extractors):
+        return None
+    mlp = policy.mlp_extractor
+    if type(mlp) is not MlpExtractor:
+        return None
+    pi_ops, vf_ops = _mlp_ops(mlp.policy_net), _mlp_ops(mlp.value_net)
+    if pi_ops is None or vf_ops is None or type(policy.action_net) is not th.nn.Linear:
+        return None
+    if type(policy.value_net) is not th.nn.Linear:
+        return None
+    dist = policy.action_dist
+    sde = type(dist) is StateDependentNoiseDistribution
+    if sde:
+        if not dist.full_std or dist.use_expln or dist.learn_features or dist.bijector is not None:
+            return None
+    elif type(dist) is not DiagGaussianDistribution:
+        return None
+    action_net, value_net = policy.action_net, policy.value_net
+    act_shape = policy.action_space.shape
+
+    def forward(obs: th.Tensor, deterministic: bool = False) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        x = obs.float().flatten(1)  # preprocess_obs (Box) and FlattenExtractor
+        latent_pi = _run_mlp(pi_ops, x)
+        latent_vf = _run_mlp(vf_ops, x)
+        values = F.linear(latent_vf, value_net.weight, value_net.bias)
+        mean = F.linear(latent_pi, action_net.weight, action_net.bias)
+        if sde:  # StateDependentNoiseDistribution.proba_distribution, get_actions and log_prob
+            latent_sde = latent_pi.detach()
+            scale = th.sqrt(th.mm(latent_sde**2, th.exp(policy.log_std) ** 2) + dist.epsilon)
+            if deterministic:
+                actions = mean
+            else:
+                matrices = dist.exploration_matrices
+                if len(latent_sde) == 1 or len(latent_sde) != len(matrices):
+                    noise = th.mm(latent_sde, dist.exploration_mat)
+                else:
+                    noise = th.bmm(latent_sde.unsqueeze(dim=1), matrices).squeeze(dim=1)
+                actions = mean + noise
+        else:  # DiagGaussianDistribution: Normal(mean, ones * exp(log_std)), rsample
+            scale = th.ones_like(mean) * policy.log_std.exp()
+            if deterministic:
+                actions = mean
+            else:
+                actions = mean + th.empty(mean.shape, dtype=mean.dtype, device=mean.device).normal_() * scale
+        # torch's Normal.log_prob, summed over the action dims
+        log_prob = -((actions - mean) ** 2) / (2 * scale**2) - scale.log() - _LOG_SQRT_2PI
+        log_prob = log_prob.sum(dim=1) if log_prob.dim() > 1 else log_prob.sum()
+        return actions.reshape((-1, *act_shape)), values, log_prob
+
+    return forward
+
 
 
 class InfoCopyDummyVecEnv(DummyVecEnv):
