@@ -2,7 +2,7 @@
 # re-runs only what depends on it:
 #   train_gcpo.curriculum.*   -> train_gcpo@gcpo, train_gcpo_no_pretrain (and train_gcpo@gcpo_no_curriculum
 #                                for N and eval_freq), their evaluate@*, report
-#   pretrain_bc.fraction      -> pretrain_bc and everything after it, never the demonstrations
+#   pretrain_bc.fraction, .count, .goals -> pretrain_bc and everything after it, never the demonstrations
 #   collect_demos.grid        -> everything
 # Every key of a section is required (gcpo/config.py validates them); speed-only keys (SPEED_KNOBS) are never declared.
 # Code deps are each stage's import closure (every gcpo file its script can import, function-level

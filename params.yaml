@@ -77,6 +77,11 @@ refine_demos:             # IRPO: D^0 -> D^1 -> ... -> D^K (each iteration: BC, 
 pretrain_bc:              # imitation's BC (paper Table 6a)
   demos: 1                # which D^k: 0 = the PID set, 1 = after one IRPO refinement (paper Table 2 rows)
   fraction: 1.0           # 0.1 / 0.5 / 1.0 ablation
+  count: 0                # demonstrations drawn after the filter and the fraction (0 = all; the paper's 1000)
+  goals:                  # keep the demonstrations whose goal lies in [min, max] per axis (null = any)
+    v: null
+    mu: null
+    chi: null             # [90, 90]: the paper's D_[chi=90] (appendix E.1)
   batch_size: 2048
   epochs: 30
   lr: 0.001
@@ -151,4 +156,4 @@ compute:                  # where the work runs; speed only: no stage declares i
   backend: local          # local (processes on this machine) | ray (tasks on a Ray cluster)
   address: null           # ray: the cluster (null: a Ray instance started for the stage; "auto": the running cluster; "ray://host:10001" or "host:6379")
   cpus_per_task: 1        # ray: CPUs each task reserves
-  env_workers: 0          # env worker processes per training seed (0 = the cores shared among the seeds; 1 = in the training process)
+  env_workers: 1          # env worker processes per training seed (1 = in the training process; 0 = the cores shared among the seeds)

@@ -3,8 +3,10 @@
 The two measurements alternate in ``--rounds`` short slices, so that the drift of a shared
 machine hits both alike. Prints JSON (also written to ``benchmarks/results/env_throughput.json``
 with the machine, ``record.py``): raw F-16 ``run()`` calls/s, the ceiling in agent steps/s
-(calls/s / substeps), the env's agent steps/s with random actions *including* resets, their
-ratio (over all rounds, and the median and range of the rounds' ratios).
+(calls/s / substeps) with the F-16 holding its trim, the env's agent steps/s with random actions
+*including* resets, their ratio (over all rounds, and the median and range of the rounds'
+ratios), and a second ceiling: JSBSim alone flying the same kind of random actions (commands
+written, ``run()`` called, resets not timed), which costs the simulator more than level flight.
 
     python benchmarks/env_throughput.py [--seconds 10] [--rounds 10]
 """
@@ -39,6 +41,47 @@ class RawRun:
                 run()
             n += 600
         return n, time.perf_counter() - t0
+
+
+class RawRunRandom(RawRun):
+    """JSBSim flying the env's random actions: the commands written and ``run()`` called
+    ``substeps`` times per action, nothing else (resets excluded from the time); what the
+    simulator alone costs on the flights the env measurement flies."""
+
+    def __init__(self, seed: int = 0) -> None:
+        super().__init__()
+        from gcpo.envs.props import ACTION_HIGH, ACTION_LOW
+
+        rng = np.random.default_rng(seed)
+        actions = rng.uniform(ACTION_LOW, ACTION_HIGH, size=(100_000, 4)).astype(np.float32)
+        self.actions = actions.astype(np.float64).tolist()
+        self.k = 0
+        self.steps = 0
+
+    def run_for(self, seconds: float) -> tuple[int, float]:
+        sim = self.sim
+        run, nodes, substeps = sim.fdm.run, sim._action_nodes, sim.substeps
+        n, spent = 0, 0.0
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            if self.steps >= 400:  # the env's T_max: a fresh flight, outside the timing
+                spent += _timed(sim.reset)
+                self.steps = 0
+            a = self.actions[self.k % len(self.actions)]
+            self.k += 1
+            self.steps += 1
+            for node, v in zip(nodes, a):
+                node.set_double_value(v)
+            for _ in range(substeps):
+                run()
+            n += substeps
+        return n, time.perf_counter() - t0 - spent
+
+
+def _timed(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
 
 
 class EnvRun:
@@ -85,18 +128,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=10, help="slices the two measurements alternate in")
     record.add_arguments(ap)
     args = ap.parse_args(argv)
-    raw, env = RawRun(), EnvRun()
-    raw.run_for(0.2), env.run_for(0.2)  # warm both up
-    # interleaved in short slices, so that the drift of a shared machine hits both alike
+    raw, rand, env = RawRun(), RawRunRandom(), EnvRun()
+    raw.run_for(0.2), rand.run_for(0.2), env.run_for(0.2)  # warm them up
+    # interleaved in short slices, so that the drift of a shared machine hits all alike
     slice_s = args.seconds / args.rounds
-    raw_n = raw_t = env_n = env_t = 0.0
+    raw_n = raw_t = env_n = env_t = rand_n = rand_t = 0.0
     ratios = []
     for _ in range(args.rounds):
         rn, rt = raw.run_for(slice_s)
         en, et = env.run_for(slice_s)
+        qn, qt = rand.run_for(slice_s / 2)
         raw_n, raw_t, env_n, env_t = raw_n + rn, raw_t + rt, env_n + en, env_t + et
+        rand_n, rand_t = rand_n + qn, rand_t + qt
         ratios.append((en / et) / (rn / rt / 6.0))
     ceiling = raw_n / raw_t / 6.0
+    ceiling_random = rand_n / rand_t / 6.0
     rate = env_n / env_t
     out = {
         "raw_jsbsim_run_calls_per_s": round(raw_n / raw_t, 1),
@@ -106,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
         "ratio_env_to_ceiling": round(rate / ceiling, 3),
         "ratio_per_round_median": round(float(np.median(ratios)), 3),
         "ratio_per_round_min_max": [round(min(ratios), 3), round(max(ratios), 3)],
+        "ceiling_random_actions_agent_steps_per_s": round(ceiling_random, 1),
+        "ratio_env_to_random_actions_ceiling": round(rate / ceiling_random, 3),
         "rounds": args.rounds,
         "target_ratio_env_to_ceiling": 0.8,
         "reference_flycraft_steps_per_s": [700, 1050],

@@ -98,7 +98,8 @@ def profile(steps: int, seed: int) -> dict:
         orig["rollout_forward"](p)
     )
     kl_ppo.KLRegularizedPPO.train = timers["update"].wrap(orig["train"])  # type: ignore[method-assign]
-    CurriculumCallback.evaluate_and_update = timers["curriculum"].wrap(orig["evaluate_and_update"])  # type: ignore[method-assign]
+    timed_round = timers["curriculum"].wrap(orig["evaluate_and_update"])
+    CurriculumCallback.evaluate_and_update = timed_round  # type: ignore[method-assign]
     try:
         model = build_kl_ppo(env=env, ppo=ppo, seed=seed)
         venv = model.get_env()

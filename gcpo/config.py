@@ -82,7 +82,10 @@ def _coerce(value: Any, tp: Any, key: str, complete: bool = False) -> Any:
             try:
                 return _coerce(value, a, key, complete)
             except ParamsError as e:
-                errors.append(str(e))
+                errors.append(e)
+        options = [a for a in args if a is not type(None)]
+        if len(options) == 1 and errors and "has the wrong type" not in str(errors[0]):
+            raise errors[0]  # the type fits, its shape does not (e.g. a list of the wrong length): say so
         raise ParamsError(f"{key} = {value!r} has the wrong type; allowed: {' or '.join(_type_name(a) for a in args)}")
     if origin is Literal:
         if value not in args:
@@ -444,11 +447,54 @@ class BCFitParams:
 
 
 @dataclass(frozen=True)
+class GoalFilterParams:
+    """Which demonstrations to keep by their goal: per axis ``null`` (any goal) or ``[min, max]``
+    (both ends included; ``chi: [90, 90]`` is the paper's D_[chi=90], appendix E.1)."""
+
+    v: tuple[float, float] | None = spec(None, "airspeed goal range [m/s], or null for any")
+    mu: tuple[float, float] | None = spec(None, "flight-path elevation goal range [deg], or null for any")
+    chi: tuple[float, float] | None = spec(None, "flight-path azimuth goal range [deg], or null for any")
+
+    def validate(self, prefix: str) -> None:
+        for axis in ("v", "mu", "chi"):
+            r = getattr(self, axis)
+            if r is not None and r[0] > r[1]:
+                raise ParamsError(
+                    f"{prefix}.{axis} = {list(r)} has min {r[0]:g} > max {r[1]:g}; allowed: null or [min, max], min <= max"
+                )
+
+    @property
+    def active(self) -> bool:
+        """Whether any axis is restricted."""
+        return any(getattr(self, a) is not None for a in ("v", "mu", "chi"))
+
+    def keep(self, goals: "Any") -> "Any":
+        """A bool mask over goals ``(N, 3)``: inside every given range."""
+        import numpy as np
+
+        g = np.asarray(goals, dtype=np.float64).reshape(-1, 3)
+        mask = np.ones(len(g), dtype=bool)
+        for i, axis in enumerate(("v", "mu", "chi")):
+            r = getattr(self, axis)
+            if r is not None:
+                mask &= (g[:, i] >= r[0]) & (g[:, i] <= r[1])
+        return mask
+
+
+@dataclass(frozen=True)
 class BCParams(BCFitParams):
-    """``pretrain_bc``: behavioural cloning with imitation's BC on one demonstration set."""
+    """``pretrain_bc``: behavioural cloning with imitation's BC on one demonstration set.
+
+    The demonstrations used are, in this order: those of ``demos`` whose goal passes ``goals``,
+    then a random ``fraction`` of them, then ``count`` of those drawn at random (all without
+    replacement, from the stage's seed; the defaults keep every demonstration)."""
 
     demos: int = spec(0, "which demonstration set D^k to train on (0 = the PID's)", ge=0)
     fraction: float = spec(1.0, "fraction of the demonstrations used (10/50/100 % ablation)", gt=0.0, le=1.0)
+    count: int = spec(0, "how many demonstrations to use, drawn after the filter and fraction (0 = all)", ge=0)
+    goals: GoalFilterParams = spec(
+        default_factory=GoalFilterParams, help="keep only demonstrations whose goal lies in these ranges"
+    )
 
 
 @dataclass(frozen=True)

@@ -97,6 +97,11 @@ refine_demos:
 pretrain_bc:
   demos: 0
   fraction: 1.0
+  count: 0
+  goals:
+    v: null
+    mu: null
+    chi: null
   batch_size: 4096
   epochs: 300
   lr: 0.001

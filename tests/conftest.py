@@ -29,7 +29,9 @@ def tiny_pipeline(tmp_path_factory):
     from gcpo.repo import PROJECT, make_pipeline_repo, run_in, tiny_params
 
     d = tmp_path_factory.mktemp("pipeline")
-    env = make_pipeline_repo(d, tiny_params(yaml.safe_load((PROJECT / "params.yaml").read_text())))
+    params = tiny_params(yaml.safe_load((PROJECT / "params.yaml").read_text()))
+    params["compute"]["env_workers"] = 0  # the cores shared among the seeds: the trainings' env workers run too
+    env = make_pipeline_repo(d, params)
     out = run_in(["dvc", "repro"], d, env, timeout=1200)
     lock = copy.deepcopy(yaml.safe_load((d / "dvc.lock").read_text()))
     return SimpleNamespace(dir=d, env=env, first_output=out, first_lock=lock)

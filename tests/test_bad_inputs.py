@@ -271,6 +271,11 @@ def test_stages_name_missing_or_corrupt_inputs(tmp_path):
     _demo_set(tmp_path / "demos" / "d0")
     few = _with("pretrain_bc.fraction", 0.01, _with("pretrain_bc.demos", 0, tiny_params(BASE)))
     _assert_one_line(_stage(tmp_path, "pretrain_bc", _write(tmp_path, few)), "pretrain_bc.fraction = 0.01 keeps 1 of the")
+    d0 = _with("pretrain_bc.demos", 0, tiny_params(BASE))
+    many = _with("pretrain_bc.count", 50, d0)  # the set holds 3
+    _assert_one_line(_stage(tmp_path, "pretrain_bc", _write(tmp_path, many)), "pretrain_bc.count = 50, but 3", "allowed: 0")
+    none = _with("pretrain_bc.goals", {"v": None, "mu": None, "chi": [90.0, 90.0]}, d0)
+    _assert_one_line(_stage(tmp_path, "pretrain_bc", _write(tmp_path, none)), "pretrain_bc.goals = {'chi': [90.0, 90.0]} keeps 0")
     npz = tmp_path / "demos" / "d0" / "demos.npz"
     npz.write_bytes(npz.read_bytes()[: npz.stat().st_size // 2])
     _assert_one_line(_stage(tmp_path, "pretrain_bc", _write(tmp_path, _with("pretrain_bc.demos", 0, tiny_params(BASE)))), str(npz))

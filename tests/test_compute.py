@@ -51,9 +51,11 @@ def _same(a: list, b: list) -> bool:
 # ----------------------------------------------------------------------- params
 def test_the_section_is_read_whole_and_says_how_many_env_workers():
     c = load_section(ComputeParams, "compute", params=read_params(ROOT / "params.yaml"))
-    assert c == replace(LOCAL, env_workers=0)  # the default: the cores shared among the seeds
-    assert c.env_workers_for(2, cpus=2) == 1
-    assert c.env_workers_for(1, cpus=2) == 2
+    assert c == LOCAL  # the default: the envs in the training process
+    assert c.env_workers_for(2, cpus=2) == c.env_workers_for(1, cpus=2) == 1
+    shared = replace(LOCAL, env_workers=0)  # the cores shared among the seeds
+    assert shared.env_workers_for(2, cpus=2) == 1
+    assert shared.env_workers_for(1, cpus=2) == 2
     assert _compute(backend="ray", env_workers=0, cpus_per_task=4).env_workers_for(2) == 4  # a task's CPUs
     assert _compute(env_workers=3).env_workers_for(2, cpus=16) == 3
     assert _compute(env_workers=0).env_workers_for(2, cpus=16) == 8

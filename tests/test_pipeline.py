@@ -83,6 +83,14 @@ def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo, 
     (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     third = stages_ran(_run(["dvc", "repro"], d, env))
     assert "pretrain_bc" in third and not third & {"collect_demos", "refine_demos"}
+    # so do the demonstration count and the goal filter (pretrain_bc reads them; nothing before it)
+    for key, value in (("count", 2), ("goals", {"v": None, "mu": None, "chi": [-170.0, 170.0]})):
+        changed = yaml.safe_load((d / "params.yaml").read_text())
+        changed["pretrain_bc"][key] = value
+        (d / "params.yaml").write_text(yaml.safe_dump(changed, sort_keys=False))
+        status = _run(["dvc", "status"], d, env)
+        assert "pretrain_bc" in status and "collect_demos" not in status and "refine_demos" not in status, status
+    (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
 
 
 @pytest.mark.slow

@@ -30,7 +30,8 @@ TERMINATION_REASONS: tuple[str, ...] = ("success", "timeout", "crash", "extreme_
 
 _STATE_LOWS = tuple(STATE_LOW.tolist())
 _STATE_HIGHS = tuple(STATE_HIGH.tolist())
-(_A0_LOW, _A1_LOW, _A2_LOW, _A3_LOW), (_A0_HIGH, _A1_HIGH, _A2_HIGH, _A3_HIGH) = ACTION_LOW.tolist(), ACTION_HIGH.tolist()
+_A0_LOW, _A1_LOW, _A2_LOW, _A3_LOW = ACTION_LOW.tolist()
+_A0_HIGH, _A1_HIGH, _A2_HIGH, _A3_HIGH = ACTION_HIGH.tolist()
 
 GoalSource = Callable[[np.random.Generator], "np.ndarray | None"]
 

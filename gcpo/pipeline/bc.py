@@ -22,7 +22,8 @@ def demos_path(root: Path, k: int) -> Path:
 
 def check_demos(root: Path, p: BCParams) -> Path:
     """The set ``p.demos`` names under ``root``, checked to exist, to load, and to keep at least
-    two demonstrations at ``p.fraction``; :class:`ParamsError` naming the key otherwise."""
+    two demonstrations after ``p.goals``, ``p.fraction`` and ``p.count``
+    (:func:`select_demos`); :class:`ParamsError` naming the key otherwise."""
     from gcpo.demos.dataset import DemoSet, fraction_size
 
     src = demos_path(root, p.demos)
@@ -33,18 +34,47 @@ def check_demos(root: Path, p: BCParams) -> Path:
             f"pretrain_bc.demos = {p.demos} names {src}, which does not exist; allowed: one of {have} "
             f"(0 = D^0, 1..refine_demos.iterations = the refined sets)"
         )
-    n_total = DemoSet.load(src).n_trajectories  # checks the set before any work
-    n_used = fraction_size(n_total, p.fraction)
+    demos = DemoSet.load(src)  # checks the set before any work
+    n_total = demos.n_trajectories
+    n_goal = int(p.goals.keep(demos.goal).sum()) if p.goals.active else n_total
+    if p.goals.active and n_goal < 2:
+        ranges = {a: list(r) for a in ("v", "mu", "chi") if (r := getattr(p.goals, a)) is not None}
+        raise ParamsError(
+            f"pretrain_bc.goals = {ranges} keeps {n_goal} of the {n_total} demonstrations in {src}; "
+            "allowed: ranges that hold the goals of at least 2"
+        )
+    n_used = fraction_size(n_goal, p.fraction)
     if n_used < 2:
         raise ParamsError(
-            f"pretrain_bc.fraction = {p.fraction} keeps {n_used} of the {n_total} demonstrations in {src}; "
-            f"allowed: a fraction that keeps at least 2 (>= {2 / max(n_total, 1):.4g})"
+            f"pretrain_bc.fraction = {p.fraction} keeps {n_used} of the {n_goal} demonstrations in {src}"
+            + (" whose goal passes pretrain_bc.goals" if p.goals.active else "")
+            + f"; allowed: a fraction that keeps at least 2 (>= {2 / max(n_goal, 1):.4g})"
+        )
+    if p.count and not 2 <= p.count <= n_used:
+        raise ParamsError(
+            f"pretrain_bc.count = {p.count}, but {n_used} demonstrations of {src} are left after pretrain_bc.goals "
+            f"and pretrain_bc.fraction; allowed: 0 (all of them) or 2 .. {n_used}"
         )
     return src
 
 
+def select_demos(demos: "Any", p: BCParams, rng: np.random.Generator) -> "Any":
+    """The demonstrations BC uses: those whose goal passes ``p.goals``, then a random
+    ``p.fraction`` of them, then ``p.count`` of those at random (0: all), each in the set's order.
+    The defaults take every demonstration and draw no random number."""
+    used = demos
+    if p.goals.active:
+        used = used.subset(np.flatnonzero(p.goals.keep(used.goal)))
+    if p.fraction < 1.0:
+        used = used.fraction(p.fraction, rng)
+    if p.count and p.count < used.n_trajectories:
+        used = used.subset(np.sort(rng.choice(used.n_trajectories, size=p.count, replace=False)))
+    return used
+
+
 def pretrain_bc(*, demos_dir: str, p: BCParams, env: EnvParams, replicate: int, out_dir: str) -> dict[str, Any]:
-    """BC on (a fraction of) a demonstration set; keep the best epoch by validation loss."""
+    """BC on a demonstration set (or the part :func:`select_demos` keeps); keep the best epoch by
+    validation loss."""
     import torch
 
     from gcpo.demos.dataset import DemoSet
@@ -55,7 +85,7 @@ def pretrain_bc(*, demos_dir: str, p: BCParams, env: EnvParams, replicate: int, 
     seed = stage_seed("pretrain_bc", replicate)
     rng = np.random.default_rng(seed)
     demos = DemoSet.load(demos_dir)
-    used = demos.fraction(p.fraction, rng) if p.fraction < 1.0 else demos
+    used = select_demos(demos, p, rng)
     n = used.n_trajectories
     if n < 2:
         raise ValueError(f"{demos_dir} holds {n} demonstrations; BC needs at least 2")

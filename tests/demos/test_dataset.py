@@ -197,3 +197,38 @@ def test_merge_replaces_longer_adds_missing_keeps_shorter(demos):
         if s:
             assert ln == merged.length[where[k]]
     assert merged.summary()["by_source"] == {"pid": demos.n_trajectories - 1, "mirror": 0, "policy": 2}
+
+
+# ---------------------------------------------------------------------------- what BC uses
+def test_bc_selection_filters_by_goal_then_fraction_then_count(demos):
+    from gcpo.config import BCParams, GoalFilterParams
+    from gcpo.pipeline.bc import select_demos
+
+    rng = np.random.default_rng(0)
+    state = rng.bit_generator.state
+    assert select_demos(demos, BCParams(), rng).content_hash() == demos.content_hash()
+    assert rng.bit_generator.state == state  # the defaults draw no random number (the old bytes)
+
+    chi = BCParams(goals=GoalFilterParams(chi=(20.0, 20.0)))
+    kept = select_demos(demos, chi, np.random.default_rng(0))
+    assert 0 < kept.n_trajectories < demos.n_trajectories
+    assert np.all(kept.goal[:, 2] == 20.0)
+    assert kept.n_trajectories == int(np.sum(demos.goal[:, 2] == 20.0))
+    box = BCParams(goals=GoalFilterParams(v=(190.0, 230.0), mu=(-10.0, 0.0)))
+    kept = select_demos(demos, box, np.random.default_rng(0))
+    assert np.all((kept.goal[:, 0] >= 190) & (kept.goal[:, 0] <= 230) & (kept.goal[:, 1] <= 0))
+
+    n = demos.n_trajectories
+    three = BCParams(count=3)
+    a, b = (select_demos(demos, three, np.random.default_rng(s)) for s in (1, 1))
+    assert a.n_trajectories == 3 and a.content_hash() == b.content_hash()  # reproducible from the seed
+    keys = {tuple(g) for g in demos.goal.tolist()}
+    assert {tuple(g) for g in a.goal.tolist()} <= keys
+    # order of the steps: the fraction first, then the count among what it kept
+    half = BCParams(fraction=0.5, count=2)
+    r1, r2 = np.random.default_rng(4), np.random.default_rng(4)
+    both = select_demos(demos, half, r1)
+    frac = demos.fraction(0.5, r2)
+    assert both.n_trajectories == 2
+    assert {tuple(g) for g in both.goal.tolist()} <= {tuple(g) for g in frac.goal.tolist()}
+    assert BCParams(count=n).count == n and select_demos(demos, BCParams(count=n), rng).n_trajectories == n
