@@ -171,26 +171,16 @@ def goal_difficulty(
 def goal_distance_scalar(
     v: float, mu: float, chi: float, vg: float, mug: float, chig: float, params: DistanceParams = DistanceParams()
 ) -> float:
-    """:func:`goal_distance` for one pair of goals, in plain ``math`` (the env's per-step hot path)."""
-    r = math.pi / 180.0
-    cm, sm = math.cos(mu * r), math.sin(mu * r)
-    cg, sg = math.cos(mug * r), math.sin(mug * r)
-    u = (cm * math.cos(chi * r), cm * math.sin(chi * r), sm)
-    w = (cg * math.cos(chig * r), cg * math.sin(chig * r), sg)
-    cx = u[1] * w[2] - u[2] * w[1]
-    cy = u[2] * w[0] - u[0] * w[2]
-    cz = u[0] * w[1] - u[1] * w[0]
-    dot = u[0] * w[0] + u[1] * w[1] + u[2] * w[2]
-    angle = math.degrees(math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), dot))
-    return params.w_v * abs(v - vg) / params.sigma_v + params.w_d * angle / params.sigma_d
-
+    """:func:`goal_distance` for one pair of goals, in plain ``math`` (:func:`distance_to` the
+    goal, evaluated once)."""
+    return distance_to(vg, mug, chig, params)(v, mu, chi)
 
 def distance_to(
     vg: float, mug: float, chig: float, params: DistanceParams = DistanceParams()
 ) -> Callable[[float, float, float], float]:
-    """``goal_distance_scalar(v, mu, chi, vg, mug, chig, params)`` as a function of ``(v, mu, chi)``
-    alone, with the goal's unit vector computed once: the same operations on the same floats, so
-    the same result bit for bit (the env's per-step distance to its episode's goal)."""
+    """The distance ``d`` of appendix A.3 to the goal ``(vg, mug, chig)`` as a function of
+    ``(v, mu, chi)`` (plain floats), with the goal's unit vector computed once: the env's
+    per-step distance to its episode's goal (:func:`goal_distance`, vectorised, agrees with it)."""
     r = math.pi / 180.0
     cg, sg = math.cos(mug * r), math.sin(mug * r)
     w0, w1, w2 = cg * math.cos(chig * r), cg * math.sin(chig * r), sg

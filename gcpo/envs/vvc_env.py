@@ -400,7 +400,7 @@ class VelocityVectorControlEnv(gym.Env):
         self._goal32 = np.zeros(3, dtype=np.float32)
         self._state = [0.0] * 8  # the last finite state, plain floats
         # JSBSimF16's float paths (any other Simulator goes through its protocol's arrays)
-        self._step_values = getattr(self.sim, "step_values", None) if isinstance(self.sim, JSBSimF16) else None
+        self._step_values = self.sim.step_values if isinstance(self.sim, JSBSimF16) else None
         self._steps = 0
         self._under = 0
         self._recent = _NAN3 * self.n_r

@@ -191,11 +191,10 @@ def rollout_forward(policy: Any) -> Callable[..., tuple[th.Tensor, th.Tensor, th
                 actions = mean + th.empty(mean.shape, dtype=mean.dtype, device=mean.device).normal_() * scale
         # torch's Normal.log_prob, summed over the action dims
         log_prob = -((actions - mean) ** 2) / (2 * scale**2) - scale.log() - _LOG_SQRT_2PI
-        log_prob = log_prob.sum(dim=1) if log_prob.dim() > 1 else log_prob.sum()
+        log_prob = log_prob.sum(dim=1)  # the rows are always 2-d here (flatten(1))
         return actions.reshape((-1, *act_shape)), values, log_prob
 
     return forward
-
 
 
 class InfoCopyDummyVecEnv(DummyVecEnv):

@@ -102,7 +102,24 @@ def test_step_values_equal_step():
         assert b.step_values(*act.tolist()) == a.step(act).tolist()
 
 
-def test_distance_to_equals_goal_distance_scalar():
+def _distance_as_before(v, mu, chi, vg, mug, chig, params):
+    """The env's per-step distance as it was computed before ``distance_to`` (the oracle)."""
+    import math
+
+    r = math.pi / 180.0
+    cm, sm = math.cos(mu * r), math.sin(mu * r)
+    cg, sg = math.cos(mug * r), math.sin(mug * r)
+    u = (cm * math.cos(chi * r), cm * math.sin(chi * r), sm)
+    w = (cg * math.cos(chig * r), cg * math.sin(chig * r), sg)
+    cx = u[1] * w[2] - u[2] * w[1]
+    cy = u[2] * w[0] - u[0] * w[2]
+    cz = u[0] * w[1] - u[1] * w[0]
+    dot = u[0] * w[0] + u[1] * w[1] + u[2] * w[2]
+    angle = math.degrees(math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), dot))
+    return params.w_v * abs(v - vg) / params.sigma_v + params.w_d * angle / params.sigma_d
+
+
+def test_distance_to_equals_the_previous_per_step_distance():
     from gcpo.envs.goals import DistanceParams, distance_to, goal_distance_scalar
 
     rng = np.random.default_rng(3)
@@ -111,4 +128,6 @@ def test_distance_to_equals_goal_distance_scalar():
             goal = rng.uniform([100, -85, -180], [300, 85, 180]).tolist()
             d = distance_to(*goal, params)
             for x in rng.uniform([0, -90, -180], [400, 90, 180], size=(5, 3)).tolist():
-                assert d(*x) == goal_distance_scalar(*x, *goal, params)
+                want = _distance_as_before(*x, *goal, params)
+                assert d(*x) == want
+                assert goal_distance_scalar(*x, *goal, params) == want
