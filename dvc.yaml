@@ -93,7 +93,12 @@ stages:
       - collect_demos.goal_space
       - collect_demos.reward_type
       - collect_demos.max_episode_steps
-      - env
+      - env.goal_space      # not env.frame_stack: the refinement's learners see the current state
+      - env.reward_type
+      - env.delta
+      - env.n_r
+      - env.max_episode_steps
+      - env.gamma
     outs:
       - data/demos/refined
     metrics:
@@ -366,13 +371,16 @@ stages:
             cache: false
 
   report:
-    cmd: python stages/report.py --params params.yaml --metrics metrics --plots plots --out reports/results.md
+    cmd: python stages/report.py --params params.yaml --metrics metrics --plots plots --experiments reports/experiments.json --out reports/results.md
     deps:
       - metrics/evaluate/bc.json
       - metrics/evaluate/gcpo.json
       - metrics/evaluate/gcpo_no_curriculum.json
       - metrics/evaluate/gcpo_no_pretrain.json
       - metrics/evaluate/sac_her_mega.json
+      - metrics/refine_demos.json
+      - metrics/pretrain_bc.json
+      - reports/experiments.json    # the experiments' results (python -m gcpo.experiments collect), tracked by git
       - stages/report.py
       - gcpo/__init__.py
       - gcpo/compute.py
@@ -382,13 +390,17 @@ stages:
       - gcpo/demos/pid.py
       - gcpo/determinism.py
       - gcpo/envs
+      - gcpo/experiments.py
       - gcpo/files.py
       - gcpo/pipeline/__init__.py
+      - gcpo/pipeline/ablations.py
       - gcpo/pipeline/common.py
       - gcpo/pipeline/report.py
+      - gcpo/quality.py
       - gcpo/stage_cli.py
     params:
-      - pretrain_bc.demos
+      - pretrain_bc         # which cells of the ablation tables this run fills
+      - train_gcpo.curriculum
       - env
       - seeds
     outs:

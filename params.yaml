@@ -10,6 +10,7 @@ env:                      # the task that learning stages train and evaluate on 
   n_r: 10                 # NMR look-back
   max_episode_steps: 400  # T_max
   gamma: 0.995            # the one discount: failure penalty, PPO, warm-up, refinement, SAC
+  frame_stack: 1          # states the policy sees, newest first (paper appendix F); not the demonstrations'
 
 collect_demos:            # PID demonstrations D^0 on a goal grid (paper appendix A.5)
   seed: 0

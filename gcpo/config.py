@@ -271,6 +271,8 @@ DEMONSTRATOR_NAMES: tuple[str, ...] = DEMONSTRATORS
 LR_SCHEDULES = ("constant", "linear")
 MAX_EPISODE_STEPS = 100_000
 """the largest episode cap accepted (the reference's demonstrations use 1200)"""
+MAX_FRAME_STACK = 32
+"""the most states the policy may see (its input grows by 11 features per state)"""
 SECTION_NAMES = (
     "seeds", "env", "collect_demos", "refine_demos", "pretrain_bc", "warmup_value", "train_gcpo",
     "train_sac_her_mega", "evaluate", "compute",
@@ -307,6 +309,11 @@ class EnvParams:
         0.995, "the task's one discount: the failure penalty's remaining-horizon sum and every learner's "
         "(PPO, the value warm-up, refinement, SAC)", gt=0.0, lt=1.0,
     )
+    frame_stack: int = spec(
+        1, "states the policy sees, newest first (paper appendix F; 1: the current state only): BC, the "
+        "value warm-up, GCPO, SAC+HER+MEGA and the evaluations; never the demonstrations or their refinement",
+        ge=1, le=MAX_FRAME_STACK,
+    )
 
     def validate(self, prefix: str) -> None:
         if self.n_r > self.max_episode_steps:
@@ -317,19 +324,24 @@ class EnvParams:
 
     def env_kwargs(self, **override: Any) -> dict[str, Any]:
         """The keyword arguments of :class:`gcpo.envs.VelocityVectorControlEnv` for this task;
-        ``override`` replaces some (the demonstrations' own goal space, reward and T_max)."""
-        kw = {
+        ``override`` replaces some (the demonstrations' own goal space, reward and T_max).
+        ``frame_stack`` is there only when it is not 1 (the env's default), so that the kwargs of
+        the default task, which some outputs record, stay what they were before the key existed."""
+        kw: dict[str, Any] = {
             "goal_space": self.goal_space,
             "reward_type": self.reward_type,
             "delta": self.delta,
             "n_r": self.n_r,
             "max_episode_steps": self.max_episode_steps,
             "gamma": self.gamma,
+            "frame_stack": self.frame_stack,
         }
         unknown = set(override) - set(kw)
         if unknown:
             raise TypeError(f"unknown env keyword(s) {sorted(unknown)}")
         kw.update(override)
+        if kw["frame_stack"] == 1:
+            del kw["frame_stack"]
         return kw
 
 
@@ -394,8 +406,9 @@ class CollectParams:
                 f"env.n_r = {env.n_r} exceeds collect_demos.max_episode_steps = {self.max_episode_steps}: "
                 f"NMR success would be impossible; allowed: n_r <= max_episode_steps"
             )
-        return env.env_kwargs(
-            goal_space=self.goal_space, reward_type=self.reward_type, max_episode_steps=self.max_episode_steps
+        return env.env_kwargs(  # the PID flies the current state: no frame stacking
+            goal_space=self.goal_space, reward_type=self.reward_type, max_episode_steps=self.max_episode_steps,
+            frame_stack=1,
         )
 
 

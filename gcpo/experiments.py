@@ -21,6 +21,12 @@ default ``.``):
   failed experiment's metrics read ``failed`` (DVC reports its baseline's files for it), a queued or
   running one's ``queued`` / ``running``, a metric file or key an experiment does not have
   ``not run``.
+- ``collect`` keeps the experiments' results in the repository (``--out``, default
+  ``reports/experiments.json``, a file git tracks and the ``report`` stage reads): per experiment
+  its name, the commit it was run from, its state, its params, the params it changed against that
+  commit and the metrics files of its evaluations, demonstrations and BC. An experiment already in
+  the file is replaced by its newer run; the others stay, so results from several machines and
+  sessions add up. ``dvc exp`` refs live in one clone; this file travels with the repository.
 - ``share push`` / ``share pull`` move experiments between machines through a shared git remote
   and a shared DVC remote: ``dvc exp push <git-remote>`` (the experiments' git refs, and their
   cached outputs to the DVC remote) and ``dvc exp pull <git-remote>`` (refs and outputs, so that
@@ -37,6 +43,7 @@ CLI::
         --set train_gcpo.curriculum.kappa=0.9,0.99,0.995 --name-prefix t3 --start -j 2 evaluate@gcpo
     python -m gcpo.experiments table --param train_gcpo.curriculum.n_eval_goals \\
         --param train_gcpo.curriculum.kappa --metric metrics/evaluate/gcpo.json:success_rate_nmr --std
+    python -m gcpo.experiments collect --name-prefix t3 --out reports/experiments.json
     python -m gcpo.experiments share push origin --all
     python -m gcpo.experiments share pull origin --all
 
@@ -74,14 +81,18 @@ __all__ = [
     "check_keys",
     "collect_rows",
     "dvc_env",
+    "experiment_records",
+    "flatten_params",
     "grid_cells",
     "main",
+    "merge_records",
     "metric_value",
     "param_value",
     "parse_queue_status",
     "parse_set",
     "parse_sets",
     "queue_command",
+    "read_records",
     "render_table",
     "report_failures",
     "split_values",
@@ -666,11 +677,12 @@ def render_table(rows: Sequence[Row], params: Sequence[str], metrics: Sequence[s
     return "\n".join(lines) + "\n"
 
 
-def _flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
+def flatten_params(tree: Any, prefix: str = "") -> dict[str, Any]:
+    """A nested params mapping as dotted keys (an empty mapping stays a leaf)."""
     if isinstance(tree, Mapping) and tree:
         out: dict[str, Any] = {}
         for k, v in tree.items():
-            out.update(_flatten(v, f"{prefix}{k}."))
+            out.update(flatten_params(v, f"{prefix}{k}."))
         return out
     return {prefix[:-1]: tree}
 
@@ -682,13 +694,74 @@ def changed_params(rows: Sequence[Row], *, name_prefix: str = "") -> list[str]:
     values: dict[str, set[str]] = {}
     for r in keep:
         for file, data in r.params.items():
-            for k, v in _flatten(data).items():
+            for k, v in flatten_params(data).items():
                 spec = k if file == "params.yaml" else f"{file}:{k}"
                 values.setdefault(spec, set()).add(json.dumps(v, sort_keys=True))
     for spec in values:  # a key some rows lack differs too
         if sum(param_value(r, spec) is not _MISSING for r in keep) < len(keep):
             values[spec].add("<missing>")
     return [k for k, v in values.items() if len(v) > 1]
+
+
+COLLECTED_METRICS = re.compile(r"^metrics/(evaluate/[^/]+|refine_demos|pretrain_bc|collect_demos)\.json$")
+"""the metrics files ``collect`` keeps of an experiment"""
+
+
+def _changed(params: Mapping[str, Any], base: Mapping[str, Any]) -> dict[str, Any]:
+    """The keys of ``params`` (flattened) whose values differ from ``base``'s, or that ``base`` lacks."""
+    return {k: v for k, v in params.items() if k not in base or json.dumps(base[k], sort_keys=True) != json.dumps(v, sort_keys=True)}
+
+
+def experiment_records(shown: Sequence[Mapping[str, Any]], *, name_prefix: str = "") -> list[dict[str, Any]]:
+    """One record per experiment of a ``dvc exp show --json`` document (those whose name starts
+    with ``name_prefix``): ``name``, ``rev``, ``baseline`` (the commit it was run from), ``state``,
+    ``params`` (params.yaml, flattened to dotted keys), ``changed`` (the params that differ from the
+    baseline's) and ``metrics`` (:data:`COLLECTED_METRICS` files; empty unless the state is done,
+    since DVC reports a failed experiment's baseline files for it)."""
+    records: list[dict[str, Any]] = []
+    for entry in shown:
+        if entry.get("rev") == "workspace":
+            continue
+        rows = collect_rows([entry])
+        base = flatten_params(rows[0].params.get("params.yaml") or {}) if rows else {}
+        for r in rows[1:]:
+            if not r.name.startswith(name_prefix):
+                continue
+            params = flatten_params(r.params.get("params.yaml") or {})
+            metrics = {}
+            if r.state == "done":
+                metrics = {f: v["data"] for f, v in sorted(r.metrics.items())
+                           if COLLECTED_METRICS.match(f) and "data" in v}  # fmt: skip
+            records.append({"name": r.name, "rev": r.rev, "baseline": rows[0].rev, "state": r.state,
+                            "changed": _changed(params, base), "params": params, "metrics": metrics})  # fmt: skip
+    return records
+
+
+def merge_records(old: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """``old`` with each experiment of ``new`` added, or put in place of the record of the same
+    name; a record that is not done never replaces a done one. Sorted by name."""
+    out = {str(r["name"]): dict(r) for r in old}
+    for r in new:
+        prev = out.get(str(r["name"]))
+        if prev is not None and prev.get("state") == "done" and r.get("state") != "done":
+            continue
+        out[str(r["name"])] = dict(r)
+    return [out[k] for k in sorted(out)]
+
+
+def read_records(path: Path) -> list[dict[str, Any]]:
+    """The records of an experiments file (none when it does not exist); a file that is not one is
+    an :class:`ExperimentError` naming it."""
+    if not path.exists():
+        return []
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise _usage(f"{path}: not an experiments file ({e})") from None
+    recs = data.get("experiments") if isinstance(data, Mapping) else None
+    if not isinstance(recs, list) or not all(isinstance(r, Mapping) and "name" in r for r in recs):
+        raise _usage(f"{path}: not an experiments file (no list of named records under 'experiments')")
+    return [dict(r) for r in recs]
 
 
 def _write(path: Path, text: str) -> None:
@@ -771,7 +844,8 @@ def _cmd_grid(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_table(args: argparse.Namespace) -> int:
+def _shown(args: argparse.Namespace) -> list[Any]:
+    """The ``dvc exp show --json`` document: the saved one of ``--json``, or a fresh one."""
     if args.json:
         try:
             shown = json.loads(Path(args.json).read_text())
@@ -781,6 +855,11 @@ def _cmd_table(args: argparse.Namespace) -> int:
         shown = Dvc(args.repo).exp_show(["--all-commits"] if args.all_commits else [])
     if not isinstance(shown, list):
         raise _usage("the dvc exp show --json output is not a list of commits")
+    return shown
+
+
+def _cmd_table(args: argparse.Namespace) -> int:
+    shown = _shown(args)
     rows = collect_rows(shown, baseline=not args.no_baseline)
     params = args.param or changed_params(rows, name_prefix=args.name_prefix)
     text = render_table(rows, params, args.metric, precision=args.precision, std=args.std,
@@ -788,6 +867,21 @@ def _cmd_table(args: argparse.Namespace) -> int:
     print(text, end="")
     if args.out:
         _write(Path(args.out), text)
+    return 0
+
+
+def _cmd_collect(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    old = read_records(out)
+    shown = _shown(args)
+    new = experiment_records(shown, name_prefix=args.name_prefix)
+    merged = merge_records(old, new)
+    _write(out, json.dumps({"experiments": merged}, indent=1, sort_keys=True) + "\n")
+    states = {}
+    for r in new:
+        states[r["state"]] = states.get(r["state"], 0) + 1
+    summary = ", ".join(f"{n} {s}" for s, n in sorted(states.items())) or "none"
+    print(f"{out}: {len(merged)} experiments ({len(new)} read: {summary})")
     return 0
 
 
@@ -835,6 +929,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--json", default=None, metavar="FILE", help="read a saved dvc exp show --json output")
     t.add_argument("--out", default=None, metavar="FILE", help="also write the table to FILE")
     t.set_defaults(func=_cmd_table)
+
+    c = sub.add_parser("collect", help="keep the experiments' params and metrics in a file the repository tracks")
+    c.add_argument("--out", default="reports/experiments.json", help="the experiments file (default: reports/experiments.json)")
+    c.add_argument("--name-prefix", default="", help="only experiments whose name starts with this")
+    c.add_argument("-A", "--all-commits", action="store_true", help="experiments of every commit, not HEAD's only")
+    c.add_argument("--json", default=None, metavar="FILE", help="read a saved dvc exp show --json output")
+    c.set_defaults(func=_cmd_collect)
 
     s = sub.add_parser("share", help="dvc exp push / pull through a shared git remote and DVC remote")
     ss = s.add_subparsers(dest="share", required=True)

@@ -2,14 +2,15 @@
 
 The demonstration sets (:meth:`gcpo.demos.dataset.DemoSet.summary`) and the policy evaluation
 (:func:`gcpo.rl.evaluation.summarize`) both report ``I_s`` through :func:`control_smoothness`,
-so the two figures are comparable.
+so the two figures are comparable. The report's intervals on success rates come from
+:func:`success_interval`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["control_smoothness"]
+__all__ = ["control_smoothness", "success_interval"]
 
 
 def control_smoothness(actions: np.ndarray, fs: float = 10.0) -> float:
@@ -70,3 +71,35 @@ def control_smoothness(actions: np.ndarray, fs: float = 10.0) -> float:
     per_channel = 2.0 / (n * fs) * np.sum(amp * freqs[:, None], axis=0)
     per_channel[np.ptp(a, axis=0) == 0] = 0.0  # a constant channel: exactly 0, not FFT round-off
     return float(np.mean(per_channel))
+
+
+def success_interval(
+    rates: "np.ndarray | list[float]", n_goals: "np.ndarray | list[int]", *, level: float = 0.95,
+    n_boot: int = 10_000, seed: int = 0,
+) -> tuple[float, float]:
+    """A percentile-bootstrap interval for the mean success rate over seeds, resampling the seeds
+    and, within each, its evaluation goals (the stratified bootstrap of Agarwal et al., NeurIPS
+    2021, the ``rliable`` library's, for one task).
+
+    ``rates[i]`` is seed i's success rate on its ``n_goals[i]`` goals. One bootstrap draw takes as
+    many seeds as there are, with replacement, and for each drawn seed resamples its goals with
+    replacement; the number of successes among ``n`` goals resampled from ``k`` successes is
+    ``Binomial(n, k / n)``, so the per-goal outcomes are not needed. Returns the ``(1 - level) / 2``
+    and ``(1 + level) / 2`` quantiles of the draws' means (rates, not percent); seeded, so the same
+    inputs give the same interval.
+    """
+    r = np.asarray(rates, dtype=np.float64).reshape(-1)
+    n = np.asarray(n_goals, dtype=np.int64).reshape(-1)
+    if r.size == 0 or r.size != n.size:
+        raise ValueError(f"{r.size} rates for {n.size} goal counts; allowed: one of each per seed, at least one")
+    if not (np.all(n > 0) and np.all((r >= 0.0) & (r <= 1.0))):
+        raise ValueError("rates must lie in [0, 1] and goal counts be > 0")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level = {level}; allowed: 0 < level < 1")
+    rng = np.random.default_rng(seed)
+    k = np.rint(r * n).astype(np.int64)
+    pick = rng.integers(0, r.size, size=(int(n_boot), r.size))
+    draws = rng.binomial(n[pick], k[pick] / n[pick]) / n[pick]
+    means = draws.mean(axis=1)
+    lo, hi = np.quantile(means, [(1.0 - level) / 2.0, (1.0 + level) / 2.0])
+    return float(lo), float(hi)

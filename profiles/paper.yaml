@@ -24,6 +24,7 @@ env:
   n_r: 10
   max_episode_steps: 400
   gamma: 0.995
+  frame_stack: 1
 collect_demos:
   seed: 0
   demonstrator: classic

@@ -1,6 +1,7 @@
 """Stage ``report``: ``reports/results.md``, our Table 2 beside the paper's, with the figures.
 
-    python stages/report.py --params params.yaml --metrics metrics --plots plots --out reports/results.md
+    python stages/report.py --params params.yaml --metrics metrics --plots plots \
+        --experiments reports/experiments.json --out reports/results.md
 
 The work: :func:`gcpo.pipeline.report.run`.
 """
@@ -10,6 +11,7 @@ from __future__ import annotations
 import sys
 
 from gcpo.config import BCParams, EnvParams, load_section, load_seeds, read_params
+from gcpo.pipeline.ablations import experiment_runs, workspace_run
 from gcpo.pipeline.report import evaluation_rows, run
 from gcpo.stage_cli import parser, require_dir, run_stage
 
@@ -18,6 +20,8 @@ def stage(argv: list[str] | None = None) -> None:
     ap = parser(__doc__)
     ap.add_argument("--metrics", default="metrics")
     ap.add_argument("--plots", default="plots")
+    ap.add_argument("--experiments", default=None,
+                    help="the experiments file of python -m gcpo.experiments collect (the ablation tables' runs)")
     ap.add_argument("--out", default="reports/results.md")
     args = ap.parse_args(argv)
     raw = read_params(args.params)
@@ -26,7 +30,10 @@ def stage(argv: list[str] | None = None) -> None:
     seeds = load_seeds(params=raw)
     require_dir(args.metrics, "--metrics")
     rows = evaluation_rows(args.metrics, bc.demos)
-    run(rows, env=env, demos=bc.demos, seeds=seeds, plots=args.plots, out=args.out)
+    runs = []
+    if args.experiments is not None:
+        runs = [workspace_run(raw, args.metrics), *experiment_runs(args.experiments)]
+    run(rows, env=env, demos=bc.demos, seeds=seeds, plots=args.plots, out=args.out, runs=runs)
 
 
 def main(argv: list[str] | None = None) -> int:

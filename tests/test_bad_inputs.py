@@ -148,6 +148,8 @@ VALUE_CASES = [
     ("collect_demos.max_episode_steps", 1e30, CollectParams, "has the wrong type; allowed: an integer"),
     ("env.max_episode_steps", True, EnvParams, "env.max_episode_steps = True has the wrong type"),
     ("env.n_r", 500, EnvParams, "env.n_r = 500 exceeds env.max_episode_steps = 400"),
+    ("env.frame_stack", -1, EnvParams, "env.frame_stack = -1 is out of range"),
+    ("env.frame_stack", None, EnvParams, "env.frame_stack = None has the wrong type; allowed: an integer"),
     ("collect_demos.grid.mu", [-10, 10, 100], CollectParams, "is not a whole number of steps"),
     ("collect_demos.grid.v", [100, 300, 30], CollectParams, "so the max would be left out"),
     ("train_gcpo.curriculum.min_goals", 2, TrainParams, "min_goals = 2 is below train_gcpo.curriculum.n_components = 3"),

@@ -28,14 +28,17 @@ from gcpo.experiments import (
     changed_params,
     check_keys,
     collect_rows,
+    experiment_records,
     grid_cells,
     main,
+    merge_records,
     metric_value,
     param_value,
     parse_queue_status,
     parse_set,
     parse_sets,
     queue_command,
+    read_records,
     render_table,
     split_values,
     wait_for_queue,
@@ -351,6 +354,45 @@ def test_table_cli_reads_a_saved_exp_show_and_writes_the_markdown(tmp_path, caps
     # the params that differ, then the metric
     assert printed.splitlines()[0] == "| experiment | kappa | min_goals | success_rate_nmr | state |"
     assert main(["table", "--json", str(tmp_path / "missing.json")]) == 2
+
+
+# ---------------------------------------------------------------------------- collect
+def test_records_keep_params_changes_and_metrics_of_finished_experiments_only():
+    recs = {r["name"]: r for r in experiment_records(SHOWN)}
+    assert sorted(recs) == ["bad-m0-k0.5", "later-k0.7", "m1-k0.3", "m1-k0.9"]
+    done = recs["m1-k0.3"]
+    assert done["state"] == "done" and done["baseline"] == BASE
+    assert done["changed"] == {KAPPA: 0.3, "train_gcpo.curriculum.min_goals": 1}
+    assert done["params"][KAPPA] == 0.3 and done["params"]["seeds"] == [0]
+    # the metrics files kept are those that read; a file DVC could not read is left out
+    assert done["metrics"] == {"metrics/evaluate/gcpo.json": {"success_rate_nmr": 0.0, "success_rate_nmr_std": 0.0}}
+    assert recs["m1-k0.9"]["changed"] == {"train_gcpo.curriculum.min_goals": 1}
+    # a failed experiment's metrics are its baseline's (DVC): none are kept, nor a queued one's
+    assert recs["bad-m0-k0.5"]["metrics"] == {} and recs["later-k0.7"]["metrics"] == {}
+    assert [r["name"] for r in experiment_records(SHOWN, name_prefix="m1-")] == ["m1-k0.9", "m1-k0.3"]
+
+
+def test_merge_replaces_by_name_and_never_a_done_record_by_an_unfinished_one():
+    old = [{"name": "a", "state": "done", "v": 1}, {"name": "b", "state": "done", "v": 1}]
+    new = [{"name": "b", "state": "failed", "v": 2}, {"name": "c", "state": "done", "v": 2},
+           {"name": "a", "state": "done", "v": 3}]  # fmt: skip
+    assert [(r["name"], r["v"]) for r in merge_records(old, new)] == [("a", 3), ("b", 1), ("c", 2)]
+
+
+def test_collect_cli_adds_to_the_experiments_file_and_refuses_a_bad_one(tmp_path, capsys):
+    saved = tmp_path / "shown.json"
+    saved.write_text(json.dumps(SHOWN))
+    out = tmp_path / "reports" / "experiments.json"
+    out.parent.mkdir()
+    out.write_text(json.dumps({"experiments": [{"name": "elsewhere", "state": "done", "params": {},
+                                                "changed": {}, "metrics": {}}]}))  # fmt: skip
+    assert main(["collect", "--json", str(saved), "--name-prefix", "m1-", "--out", str(out)]) == 0
+    assert capsys.readouterr().out.strip() == f"{out}: 3 experiments (2 read: 2 done)"
+    assert [r["name"] for r in read_records(out)] == ["elsewhere", "m1-k0.3", "m1-k0.9"]
+    out.write_text("[1, 2]")
+    assert main(["collect", "--json", str(saved), "--out", str(out)]) == 2
+    assert "not an experiments file" in capsys.readouterr().err
+    assert out.read_text() == "[1, 2]"  # left as it was
 
 
 def test_sharing_needs_a_dvc_remote_and_a_git_remote(tmp_path):

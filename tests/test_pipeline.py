@@ -92,6 +92,17 @@ def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo, 
         assert "pretrain_bc" in status and "collect_demos" not in status and "refine_demos" not in status, status
     (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
 
+    # frame stacking re-runs every learner and evaluation, never the demonstrations or their refinement
+    stacked = yaml.safe_load((d / "params.yaml").read_text())
+    stacked["env"]["frame_stack"] = 2
+    (d / "params.yaml").write_text(yaml.safe_dump(stacked, sort_keys=False))
+    status = _run(["dvc", "status"], d, env)
+    for stage in ("pretrain_bc", "warmup_value", "train_gcpo@gcpo", "train_gcpo_no_pretrain", "train_sac_her_mega",
+                  "evaluate@bc", "evaluate@sac_her_mega", "report"):  # fmt: skip
+        assert f"{stage}:" in status, (stage, status)
+    assert "collect_demos:" not in status and "refine_demos:" not in status, status
+    (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+
 
 @pytest.mark.slow
 def test_bad_param_stops_stage_with_one_line(repo):

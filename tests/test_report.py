@@ -1,12 +1,32 @@
-"""The results report: aggregation over seeds, the paper's ordering in words, the Table 2 layout."""
+"""The results report: aggregation over seeds, the paper's ordering in words, the Table 2 layout,
+and the ablation tables filled from the experiments file."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
 
-from gcpo.pipeline.report import PAPER_TABLE2_NMR, aggregate, mean_std, ordering_checks, results_table
+from gcpo.files import InputError
+from gcpo.pipeline.ablations import (
+    Run,
+    ablation_sections,
+    experiment_runs,
+    fills,
+    find_run,
+    flatten,
+    seed_stat,
+    workspace_run,
+)
+from gcpo.pipeline.report import (
+    METHOD_LABELS,
+    PAPER_TABLE2_NMR,
+    aggregate,
+    mean_std,
+    ordering_checks,
+    results_table,
+)
 
 
 def _rows(method, nmr, seeds=(0, 1), demos=0):
@@ -55,3 +75,134 @@ def test_results_table_has_the_papers_numbers_beside_ours():
     assert "31.00 ± 1.00" in bc_line and "17.08 ± 0.57" in bc_line
     assert table.splitlines()[0].startswith("| demonstrations | method |")
     assert set(PAPER_TABLE2_NMR) == {"sac_her_mega", "bc", "gcpo_no_pretrain", "gcpo_no_curriculum", "gcpo"}
+
+
+# ---------------------------------------------------------------------------- the ablation tables
+
+_BASE_PARAMS = {
+    "refine_demos": {"iterations": 1, "n_workers": 0},
+    "pretrain_bc": {"demos": 1, "fraction": 1.0, "count": 0, "goals": {"v": None, "mu": None, "chi": None}},
+    "train_gcpo": {"curriculum": {"sampler": "mega", "n_eval_goals": 32, "kappa": 0.9}},
+}
+
+
+def _eval(nmr_per_seed):
+    return {"per_seed": {str(i): {"success_rate_nmr": v, "mean_length": 150.0} for i, v in enumerate(nmr_per_seed)}}
+
+
+def _run(name, changes, metrics):
+    params = flatten(_BASE_PARAMS)
+    params.update(changes)
+    return Run(name=name, params=params, changed=dict(changes), metrics=metrics)
+
+
+def test_a_run_fills_a_cell_when_it_changed_only_the_cells_keys_or_free_ones():
+    r = _run("lv", {"pretrain_bc.demos": 0, "refine_demos.iterations": 3, "compute.env_workers": 2}, {})
+    assert fills(r, {"pretrain_bc.demos": 0})  # iterations and compute are free
+    assert not fills(r, {"pretrain_bc.demos": 2})
+    r2 = _run("k", {"pretrain_bc.demos": 0, "train_gcpo.curriculum.kappa": 0.99}, {})
+    assert not fills(r2, {"pretrain_bc.demos": 0})  # kappa changed too: not this cell
+    assert fills(r2, {"pretrain_bc.demos": 0, "train_gcpo.curriculum.kappa": 0.99})
+    assert fills(_run("i", {"pretrain_bc.fraction": 1}, {}), {"pretrain_bc.fraction": 1.0})  # 1 == 1.0
+    assert find_run([r, r2], {"pretrain_bc.demos": 0}, "metrics/evaluate/bc.json") is None  # no such metrics
+
+
+def test_seed_stat_is_percent_mean_and_population_std():
+    r = _run("x", {}, {"metrics/evaluate/gcpo.json": _eval([0.5, 0.6])})
+    m, s, n = seed_stat(r, "gcpo")
+    assert (round(m, 6), round(s, 6), n) == (55.0, 5.0, 2)
+    assert seed_stat(r, "bc") is None
+
+
+def test_ablation_tables_place_each_run_in_its_cell_and_say_not_run_elsewhere():
+    runs = [
+        Run(name="this run (params.yaml)", params=flatten(_BASE_PARAMS),
+            metrics={"metrics/evaluate/bc.json": _eval([0.38, 0.39]), "metrics/evaluate/gcpo.json": _eval([0.5, 0.54]),
+                     "metrics/refine_demos.json": {"d0": {"n_trajectories": 1209, "coverage_pct": 35.9,
+                                                          "length_mean": 187.0, "length_std": 99.0}},
+                     "metrics/pretrain_bc.json": {"n_demos_used": 1493}}),
+        _run("lv-d3", {"pretrain_bc.demos": 3, "refine_demos.iterations": 3},
+             {"metrics/evaluate/gcpo.json": _eval([0.6, 0.62]),
+              "metrics/refine_demos.json": {f"d{k}": {"n_trajectories": 1000 + k, "coverage_pct": 40.0 + k,
+                                                      "length_mean": 180.0, "length_std": 90.0} for k in range(4)}}),
+        _run("t3", {"pretrain_bc.demos": 0, "refine_demos.iterations": 3, "train_gcpo.curriculum.n_eval_goals": 96},
+             {"metrics/evaluate/gcpo.json": _eval([0.45, 0.47])}),
+        _run("t8", {"pretrain_bc.demos": 0, "pretrain_bc.goals.chi": [90, 90]},
+             {"metrics/evaluate/bc.json": _eval([0.01, 0.02]), "metrics/pretrain_bc.json": {"n_demos_used": 71}}),
+    ]  # fmt: skip
+    text = "\n".join(ablation_sections(runs, METHOD_LABELS, PAPER_TABLE2_NMR))
+    lines = text.splitlines()
+    gcpo_row = next(x for x in lines if x.startswith("| GCPO |"))
+    assert gcpo_row == ("| GCPO | not run (45.87 ± 3.09) | 52.00 ± 2.00 (49.12 ± 1.67) | not run (57.45 ± 2.49) "
+                        "| 61.00 ± 1.00 (59.90 ± 1.78) |")
+    assert "| D_E^0 | 1209 | 10264 | 35.90 | 20.24 | 187.00 ± 99.00 | 281.83 ± 149.48 |" in lines  # the first run's
+    assert "| D_E^3 | 1003 | 39835 | 43.00 | 78.55 | 180.00 ± 90.00 | 116.56 ± 47.62 |" in lines
+    mega = lines.index("| MEGA: κ \\ N | 32 | 96 | 320 |")
+    assert lines[mega + 2] == "| 0.9 | not run (42.58 ± 1.69) | 46.00 ± 1.00 (45.87 ± 3.09) | not run (48.62 ± 2.35) |"
+    assert "| D_[chi=90] of D_E^0 | 71 | 1.50 ± 0.50 | 1.18 ± 0.38 | not run | 3.34 ± 0.61 |" in lines
+    assert "| D_E^1 | 1493 | 38.50 ± 0.50 | – | 52.00 ± 2.00 | – |" in lines
+    assert "Runs: `this run (params.yaml)`, `lv-d3`." in lines
+
+
+def test_experiment_runs_reads_finished_records_and_names_a_bad_file(tmp_path):
+    f = tmp_path / "experiments.json"
+    f.write_text(json.dumps({"experiments": [
+        {"name": "a", "state": "done", "params": {"x": 1}, "changed": {"x": 1}, "metrics": {}},
+        {"name": "b", "state": "failed", "params": {}, "changed": {}, "metrics": {}}]}))  # fmt: skip
+    assert [r.name for r in experiment_runs(f)] == ["a"]
+    f.write_text(json.dumps({"experiments": [{"name": "a", "params": []}]}))
+    with pytest.raises(InputError, match=r"experiments\[0\] is not a record"):
+        experiment_runs(f)
+    with pytest.raises(InputError, match="does not exist"):
+        experiment_runs(tmp_path / "none.json")
+
+
+def test_workspace_run_reads_the_metrics_the_tables_use(tmp_path):
+    (tmp_path / "evaluate").mkdir()
+    (tmp_path / "evaluate" / "bc.json").write_text(json.dumps(_eval([0.3])))
+    (tmp_path / "refine_demos.json").write_text(json.dumps({"d0": {}}))
+    r = workspace_run(_BASE_PARAMS, tmp_path)
+    assert sorted(r.metrics) == ["metrics/evaluate/bc.json", "metrics/refine_demos.json"]
+    assert r.params["pretrain_bc.goals.chi"] is None and r.changed == {}
+
+
+# ---------------------------------------------------------------------------- intervals
+def test_success_interval_is_a_seeded_bootstrap_over_seeds_and_goals():
+    from gcpo.quality import success_interval
+
+    lo, hi = success_interval([0.5, 0.5], [1000, 1000])
+    assert lo < 0.5 < hi and hi - lo == pytest.approx(2 * 1.96 * math.sqrt(0.25 / 2000), rel=0.15)  # goals only
+    assert success_interval([0.5, 0.5], [1000, 1000]) == (lo, hi)  # seeded
+    wide = success_interval([0.4, 0.6], [1000, 1000])
+    assert wide[0] < lo and wide[1] > hi  # the seeds' spread widens it
+    small = success_interval([0.5, 0.5], [100, 100])
+    assert small[1] - small[0] > hi - lo  # fewer goals, wider
+    assert success_interval([0.0], [50]) == (0.0, 0.0)
+    for bad in (([], []), ([0.5], [10, 10]), ([1.5], [10]), ([0.5], [0])):
+        with pytest.raises(ValueError):
+            success_interval(*bad)
+
+
+def test_methods_are_ranked_only_when_their_intervals_separate():
+    def rows(method, nmr):
+        return [dict(r, n_goals=1000) for r in _rows(method, nmr)]
+
+    close = rows("gcpo", [0.50, 0.52]) + rows("gcpo_no_curriculum", [0.51, 0.52])
+    agg = aggregate(close)
+    lo, hi = agg[("gcpo", 0)]["ci_nmr"]
+    assert lo < 51.0 < hi
+    text = "\n".join(ordering_checks(agg))
+    assert "their 95 % intervals overlap" in text and "not ranked" in text
+    apart = rows("gcpo", [0.60, 0.62]) + rows("gcpo_no_curriculum", [0.50, 0.51])
+    text = "\n".join(ordering_checks(aggregate(apart)))
+    assert "GCPO ranks higher, by 10.50 points; the 95 % intervals separate" in text
+    table = results_table(aggregate(apart))
+    assert table.splitlines()[0].split(" | ")[3] == "95 % interval"
+
+
+def test_ablation_cells_show_the_interval_when_the_goal_counts_are_known():
+    ev = {"per_seed": {"0": {"success_rate_nmr": 0.5, "n_goals": 1000}, "1": {"success_rate_nmr": 0.54, "n_goals": 1000}}}
+    run = Run(name="this run (params.yaml)", params=flatten(_BASE_PARAMS), metrics={"metrics/evaluate/gcpo.json": ev})
+    text = "\n".join(ablation_sections([run], METHOD_LABELS, PAPER_TABLE2_NMR))
+    row = next(x for x in text.splitlines() if x.startswith("| GCPO |"))
+    assert row.split(" | ")[2].startswith("52.00 ± 2.00 [") and row.split(" | ")[2].endswith("] (49.12 ± 1.67)")

@@ -25,11 +25,11 @@ PARTIAL: dict[str, dict[str, set[str]]] = {
     # the demonstrations' goal space, reward and T_max are collect_demos' own (CollectParams.env_kwargs)
     "collect_demos": {"env": {"delta", "n_r", "gamma"}},
     # the grid and the demonstrations' env of its rollouts; the rest of collect_demos made D^0, a data dep
-    "refine_demos": {"collect_demos": {"grid", "goal_space", "reward_type", "max_episode_steps"}},
+    "refine_demos": {"collect_demos": {"grid", "goal_space", "reward_type", "max_episode_steps"},
+                     # its learners see the current state (gcpo.pipeline.refine.refine_demos), never stacked
+                     "env": {"goal_space", "reward_type", "delta", "n_r", "max_episode_steps", "gamma"}},
     # uniform goals: only N and eval_freq of the curriculum (tests/rl/test_no_curriculum_params.py)
     "train_gcpo@gcpo_no_curriculum": {"train_gcpo": {"ppo", "curriculum.n_eval_goals", "curriculum.eval_freq"}},
-    # the report only labels its rows with the demonstration level
-    "report": {"pretrain_bc": {"demos"}},
 }
 
 
@@ -124,7 +124,7 @@ def test_collection_bytes_do_not_depend_on_workers_or_chunks(tmp_path):
     stage = SimpleNamespace(**runpy.run_path(str(ROOT / "stages" / "collect_demos.py")))  # its main, not run
     base = {
         "env": {"goal_space": "easy", "reward_type": "NMR", "delta": 0.058, "n_r": 10, "max_episode_steps": 400,
-                "gamma": 0.995},
+                "gamma": 0.995, "frame_stack": 1},
         "collect_demos": {"seed": 0, "demonstrator": "classic", "goal_space": "easy", "reward_type": "NMR",
                           "max_episode_steps": 200, "grid": {"v": [180, 220, 40], "mu": [-10, 10, 10], "chi": [10, 20, 10]},
                           "mirror": True, "n_workers": 1, "chunk_size": 4},

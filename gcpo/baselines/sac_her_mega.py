@@ -8,8 +8,9 @@ Scored afterwards like every method, under NMR success too.
 
 HER needs the goal-free part of the observation apart from the goals, so the policy sees
 :class:`GoalDictNormalizer`'s dict: the state features of :func:`gcpo.envs.encode_observation`
-(indices 0-10, no goal terms) and the goals scaled to O(1); ``compute_reward`` undoes the scaling
-and calls the env's Markovian reward.
+(indices 0-10, no goal terms; of each stacked state with the env's ``frame_stack``,
+:func:`gcpo.envs.goal_free_features`) and the goals scaled to O(1); ``compute_reward`` undoes the
+scaling and calls the env's Markovian reward.
 """
 
 from __future__ import annotations
@@ -26,14 +27,13 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from gcpo.curriculum import GoalBuffer, MegaSampler
-from gcpo.envs import VelocityVectorControlEnv, encode_observation
+from gcpo.envs import N_STATE_FEATURES, VelocityVectorControlEnv, goal_free_features
+from gcpo.envs.encoding import STATE_DIM
 
 GOAL_CENTER = np.array([200.0, 0.0, 0.0])
 """centre of the goal scaling (v [m/s], mu [deg], chi [deg])"""
 GOAL_SCALE = np.array([100.0, 90.0, 180.0])
 """half-width of the goal scaling"""
-N_STATE_FEATURES = 11
-"""the goal-free leading features of encode_observation"""
 
 
 def scale_goal(g: np.ndarray) -> np.ndarray:
@@ -46,7 +46,7 @@ def unscale_goal(u: np.ndarray) -> np.ndarray:
 
 def normalize_goal_obs(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The (batched) env observation as the SAC policy sees it."""
-    feats = encode_observation(obs)[..., :N_STATE_FEATURES]
+    feats = goal_free_features(obs)
     return {
         "observation": feats,
         "achieved_goal": scale_goal(obs["achieved_goal"]),
@@ -60,8 +60,9 @@ class GoalDictNormalizer(gym.ObservationWrapper):
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
         box = lambda n: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)  # noqa: E731
+        k = env.observation_space["observation"].shape[0] // STATE_DIM  # stacked states
         self.observation_space = spaces.Dict(
-            {"observation": box(N_STATE_FEATURES), "achieved_goal": box(3), "desired_goal": box(3)}
+            {"observation": box(N_STATE_FEATURES * k), "achieved_goal": box(3), "desired_goal": box(3)}
         )
 
     def observation(self, observation):

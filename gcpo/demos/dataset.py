@@ -412,23 +412,33 @@ class DemoSet:
         return DemoSet(**self.arrays(), meta={**self.meta, **info})
 
     # ------------------------------------------------------------------ learning views
-    def to_trajectories(self) -> list:
-        """imitation trajectories: ``obs`` = :func:`encode_observation` ``(T+1, 19)``, ``acts (T, 4)``."""
+    def to_trajectories(self, frame_stack: int = 1) -> list:
+        """imitation trajectories: ``obs`` = :func:`encode_observation` ``(T+1, 19)`` (with
+        ``frame_stack`` k > 1: of each step's last k states, stacked as the env stacks them,
+        :func:`gcpo.envs.encoding.stack_states`, ``(T+1, 19 + 11 (k - 1))``), ``acts (T, 4)``."""
         from imitation.data.types import Trajectory
 
-        from gcpo.envs.encoding import encode_observation
+        from gcpo.envs.encoding import encode_observation, stack_states
 
-        feats = encode_observation({"observation": self.obs_observation, "desired_goal": self.obs_desired_goal})
-        return [
-            Trajectory(obs=feats[self.obs_slice(i)], acts=np.array(self.acts(i)), infos=None, terminal=True)
-            for i in range(self.n_trajectories)
-        ]
+        if frame_stack == 1:
+            feats = encode_observation({"observation": self.obs_observation, "desired_goal": self.obs_desired_goal})
+            return [
+                Trajectory(obs=feats[self.obs_slice(i)], acts=np.array(self.acts(i)), infos=None, terminal=True)
+                for i in range(self.n_trajectories)
+            ]
+        out = []
+        for i in range(self.n_trajectories):
+            sl = self.obs_slice(i)
+            states = stack_states(self.obs_observation[sl], frame_stack)
+            feats = encode_observation({"observation": states, "desired_goal": self.obs_desired_goal[sl]})
+            out.append(Trajectory(obs=feats, acts=np.array(self.acts(i)), infos=None, terminal=True))
+        return out
 
-    def to_transitions(self):
+    def to_transitions(self, frame_stack: int = 1):
         """All trajectories flattened into imitation ``Transitions`` (for BC)."""
         from imitation.data.rollout import flatten_trajectories
 
-        return flatten_trajectories(self.to_trajectories())
+        return flatten_trajectories(self.to_trajectories(frame_stack))
 
     # ------------------------------------------------------------------ statistics
     def smoothness(self, fs: float = 10.0) -> np.ndarray:

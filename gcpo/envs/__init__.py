@@ -2,7 +2,15 @@
 
 from gymnasium.envs.registration import register, registry
 
-from gcpo.envs.encoding import N_FEATURES, PolicyObservation, encode_observation
+from gcpo.envs.encoding import (
+    N_FEATURES,
+    N_STATE_FEATURES,
+    PolicyObservation,
+    encode_observation,
+    goal_free_features,
+    n_features,
+    stack_states,
+)
 from gcpo.envs.goals import (
     GOAL_SPACES,
     DistanceParams,
@@ -33,6 +41,7 @@ __all__ = [
     "ENV_IDS",
     "GOAL_SPACES",
     "N_FEATURES",
+    "N_STATE_FEATURES",
     "RECENT_GOALS_KEY",
     "REWARD_TYPES",
     "TERMINATION_REASONS",
@@ -45,6 +54,9 @@ __all__ = [
     "VelocityVectorControlEnv",
     "encode_observation",
     "get_goal_space",
+    "goal_free_features",
     "goal_difficulty",
     "goal_distance",
+    "n_features",
+    "stack_states",
 ]

@@ -230,6 +230,11 @@ class VelocityVectorControlEnv(gym.Env):
 
     Values outside the bounds (possible only in the terminal step of a failure) are clipped.
 
+    With ``frame_stack`` k > 1 (paper appendix F: the policy's input extended with earlier states,
+    a basic remedy for a non-Markovian reward), ``observation`` holds the last k states, newest
+    first, ``(8 k,)``; at the reset the first state stands in for the k - 1 before it
+    (:func:`gcpo.envs.encoding.stack_states` does the same to a stored episode).
+
     ## Action Space
 
     ``Box([-1, -1, -1, 0], [1, 1, 1, 1])``: aileron, elevator, rudder and throttle commands into
@@ -351,6 +356,7 @@ class VelocityVectorControlEnv(gym.Env):
         gamma: float = 0.995,
         distance: DistanceParams = DistanceParams(),
         simulator: Simulator | None = None,
+        frame_stack: int = 1,
     ) -> None:
         super().__init__()
         space = _check_goal_space(goal_space)
@@ -367,6 +373,7 @@ class VelocityVectorControlEnv(gym.Env):
                 f"under delta, so no episode could succeed; allowed: 1 <= n_r <= max_episode_steps"
             )
         _check_number("gamma", gamma, "a number in (0, 1)", lambda x: 0.0 < x < 1.0)
+        _check_integer("frame_stack", frame_stack, 1)
         _check_distance(distance)
         _check_simulator(simulator)
         self.goal_space = space
@@ -375,6 +382,8 @@ class VelocityVectorControlEnv(gym.Env):
         self.n_r = int(n_r) if reward_type == "NMR" else 1
         self.max_episode_steps = int(max_episode_steps)
         self.gamma = float(gamma)
+        self.frame_stack = int(frame_stack)
+        self._history: list[np.ndarray] = []  # the k - 1 states before the newest (frame_stack > 1)
         self.distance_params = distance
         self.sim: Simulator = simulator if simulator is not None else JSBSimF16()
         self._goal_source: GoalSource | None = None
@@ -387,7 +396,9 @@ class VelocityVectorControlEnv(gym.Env):
         ag_high = STATE_HIGH[[3, 4, 5]]
         self.observation_space = spaces.Dict(
             {
-                "observation": spaces.Box(STATE_LOW, STATE_HIGH, dtype=np.float32),
+                "observation": spaces.Box(
+                    np.tile(STATE_LOW, self.frame_stack), np.tile(STATE_HIGH, self.frame_stack), dtype=np.float32
+                ),
                 "achieved_goal": spaces.Box(ag_low, ag_high, dtype=np.float32),
                 "desired_goal": spaces.Box(
                     np.minimum(glow, ag_low), np.maximum(ghigh, ag_high), dtype=np.float32
@@ -468,6 +479,7 @@ class VelocityVectorControlEnv(gym.Env):
         self._recent = _NAN3 * self.n_r
         self._done = False
         self._was_reset = True
+        self._history = []
         d = self._distance(*self._state[3:6])
         return self._obs(), {"distance": d, "goal": self._goal.copy()}
 
@@ -697,4 +709,9 @@ class VelocityVectorControlEnv(gym.Env):
             ],
             dtype=np.float32,
         )  # fmt: skip
-        return {"observation": state, "achieved_goal": state[3:6].copy(), "desired_goal": self._goal32.copy()}
+        if self.frame_stack == 1:
+            return {"observation": state, "achieved_goal": state[3:6].copy(), "desired_goal": self._goal32.copy()}
+        hist = self._history or [state] * (self.frame_stack - 1)  # after a reset: the first state
+        stacked = np.concatenate([state, *hist])
+        self._history = [state, *hist[:-1]]
+        return {"observation": stacked, "achieved_goal": state[3:6].copy(), "desired_goal": self._goal32.copy()}

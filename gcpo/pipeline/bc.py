@@ -92,8 +92,8 @@ def pretrain_bc(*, demos_dir: str, p: BCParams, env: EnvParams, replicate: int, 
     perm = rng.permutation(n)
     n_val = min(n - 1, max(1, int(round(p.val_fraction * n)))) if p.val_fraction > 0 else 0
     train_idx, val_idx = np.sort(perm[n_val:]), np.sort(perm[:n_val])
-    train_t = used.subset(train_idx).to_transitions()
-    val_t = used.subset(val_idx).to_transitions() if n_val else None
+    train_t = used.subset(train_idx).to_transitions(env.frame_stack)
+    val_t = used.subset(val_idx).to_transitions(env.frame_stack) if n_val else None
     obs_space, act_space = policy_spaces(env)
     t0 = time.perf_counter()
 

@@ -16,12 +16,13 @@ from gcpo.files import atomic_write, zip_entry
 
 
 def policy_spaces(env: EnvParams):
-    """The observation (19 encoded features) and action spaces of every policy."""
-    from gcpo.envs import N_FEATURES
+    """The observation (19 encoded features, 11 more per earlier state with ``env.frame_stack``)
+    and action spaces of every policy."""
+    from gcpo.envs import n_features
     from gcpo.envs.props import ACTION_HIGH, ACTION_LOW
     from gymnasium import spaces
 
-    obs = spaces.Box(-np.inf, np.inf, shape=(N_FEATURES,), dtype=np.float32)
+    obs = spaces.Box(-np.inf, np.inf, shape=(n_features(env.frame_stack),), dtype=np.float32)
     act = spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32)
     return obs, act
 

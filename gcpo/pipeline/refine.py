@@ -21,6 +21,8 @@ finished grid chunks and finished iterations. Nothing under ``work_dir`` is a DV
 
 from __future__ import annotations
 
+import dataclasses
+
 import hashlib
 import json
 import time
@@ -64,7 +66,7 @@ def refine_key(d0: DemoSet, refine: RefineParams, collect: CollectParams, env: E
         "d0": d0.content_hash(),
         "refine": outcome_dict(refine, "refine_demos"),
         "collect": outcome_dict(collect, "collect_demos"),
-        "env": to_dict(env),
+        "env": {k: v for k, v in to_dict(env).items() if k != "frame_stack"},  # refinement never stacks
         "version": 2,
     }
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
@@ -101,6 +103,7 @@ def refine_demos(
 
     work = Path(work_dir)
     work.mkdir(parents=True, exist_ok=True)
+    env = dataclasses.replace(env, frame_stack=1)  # its learners see the current state (not a declared param)
     bc_p, warm_p, train_p = iteration_params(refine, env)
     grid = make_grid(collect_params.grid)
     rollout_env = collect_params.env_kwargs(env)

@@ -13,7 +13,9 @@ import numpy as np
 
 from gcpo.config import EnvParams
 from gcpo.files import InputError, atomic_write, read_json
+from gcpo.pipeline.ablations import Run, ablation_sections
 from gcpo.pipeline.common import EVAL_METHODS
+from gcpo.quality import success_interval
 
 METHODS: tuple[str, ...] = ("sac_her_mega", "bc", "gcpo_no_pretrain", "gcpo_no_curriculum", "gcpo")
 """methods in the order of the paper's Table 2"""
@@ -83,7 +85,20 @@ def aggregate(rows: Iterable[Mapping[str, Any]]) -> dict[tuple[str, int], dict[s
     for key, rs in groups.items():
         out[key] = {m: mean_std([float(r[m]) * (100.0 if m.startswith("success") else 1.0) for r in rs if r.get(m) is not None]) for m in METRIC_KEYS}
         out[key]["n_seeds"] = (float(len(rs)), 0.0)
+        scored = [r for r in rs if r.get("success_rate_nmr") is not None and r.get("n_goals")]
+        if scored and len(scored) == len(rs):
+            lo, hi = success_interval([float(r["success_rate_nmr"]) for r in scored], [int(r["n_goals"]) for r in scored])
+            out[key]["ci_nmr"] = (100.0 * lo, 100.0 * hi)
     return out
+
+
+def _ci(v: Mapping[str, tuple[float, float]] | None) -> tuple[float, float] | None:
+    return None if v is None else v.get("ci_nmr")
+
+
+def fmt_ci(ci: tuple[float, float] | None) -> str:
+    """``[lo, hi]`` of a 95 % interval in percent, or a dash."""
+    return "–" if ci is None else f"[{ci[0]:.1f}, {ci[1]:.1f}]"
 
 
 def ordering_checks(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]]], demos: int = 0) -> list[str]:
@@ -91,6 +106,8 @@ def ordering_checks(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, floa
     def get(m: str) -> tuple[float, float] | None:
         v = agg.get((m, demos))
         return None if v is None else v["success_rate_nmr"]
+
+    ci_g, ci_n = _ci(agg.get(("gcpo", demos))), _ci(agg.get(("gcpo_no_curriculum", demos)))
 
     lines = []
     bc, g, gnc, gnp, sac = (get(m) for m in ("bc", "gcpo", "gcpo_no_curriculum", "gcpo_no_pretrain", "sac_her_mega"))
@@ -103,7 +120,15 @@ def ordering_checks(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, floa
         lines.append(f"BC above SAC+HER+MEGA: {'holds' if bc[0] > sac[0] else 'does not hold'} ({bc[0]:.2f} vs {sac[0]:.2f})")
     if gnp is not None:
         lines.append(f"GCPO w/o pre-training near zero (< 5 %): {'holds' if gnp[0] < 5.0 else 'does not hold'} ({gnp[0]:.2f})")
-    if g is not None and gnc is not None:
+    if g is not None and gnc is not None and ci_g is not None and ci_n is not None:
+        diff = abs(g[0] - gnc[0])
+        both = f"GCPO {fmt_ci(ci_g)}, GCPO w/o curriculum {fmt_ci(ci_n)}"
+        if ci_g[0] <= ci_n[1] and ci_n[0] <= ci_g[1]:
+            lines.append(f"GCPO and GCPO w/o curriculum differ by {diff:.2f} points; their 95 % intervals overlap ({both}): not ranked")
+        else:
+            better = "GCPO" if g[0] > gnc[0] else "GCPO w/o curriculum"
+            lines.append(f"{better} ranks higher, by {diff:.2f} points; the 95 % intervals separate ({both})")
+    elif g is not None and gnc is not None:
         spread = max(g[1], gnc[1])
         if abs(g[0] - gnc[0]) <= spread:
             lines.append(
@@ -119,8 +144,9 @@ def ordering_checks(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, floa
 def results_table(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]]]) -> str:
     """A markdown table shaped like the paper's Table 2, with the paper's numbers beside ours."""
     demos_sets = sorted({d for (_, d) in agg})
-    head = "| demonstrations | method | NMR success % (ours) | NMR success % (paper) | MR success % | I_l (steps) | I_s | seeds |"
-    lines = [head, "|---|---|---|---|---|---|---|---|"]
+    head = ("| demonstrations | method | NMR success % (ours) | 95 % interval | NMR success % (paper) | MR success % "
+            "| I_l (steps) | I_s | seeds |")  # fmt: skip
+    lines = [head, "|---|---|---|---|---|---|---|---|---|"]
     for d in demos_sets:
         for m in METHODS:
             if (m, d) not in agg:
@@ -128,7 +154,8 @@ def results_table(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]
             a = agg[(m, d)]
             paper = PAPER_TABLE2_NMR.get(m, {}).get(d)
             lines.append(
-                f"| D_E^{d} | {METHOD_LABELS[m]} | {fmt(a['success_rate_nmr'])} | {fmt(paper) if paper else '–'} | "
+                f"| D_E^{d} | {METHOD_LABELS[m]} | {fmt(a['success_rate_nmr'])} | {fmt_ci(a.get('ci_nmr'))} | "
+                f"{fmt(paper) if paper else '–'} | "
                 f"{fmt(a['success_rate_mr'])} | {fmt(a['mean_length'], 1)} | {fmt(a['mean_smoothness'], general=True)} | {int(a['n_seeds'][0])} |"
             )
     return "\n".join(lines)
@@ -155,10 +182,13 @@ def evaluation_rows(metrics_dir: str | Path, demos: int) -> list[dict[str, Any]]
     return rows
 
 
-def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds: Sequence[int], plots: str, out: str) -> None:
+def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds: Sequence[int], plots: str, out: str,
+        runs: Sequence[Run] = ()) -> None:  # fmt: skip
     """The stage: the report of the evaluation ``rows`` (:func:`evaluation_rows`) as ``out``, with
-    the figures of :data:`FIGURES` found under ``plots`` copied beside it (``figures/``); only the
-    report's own figures are written or removed there."""
+    the ablation tables of ``runs`` (:mod:`gcpo.pipeline.ablations`: this run first, then the
+    experiments kept in the experiments file; none: no ablation tables) and the figures of
+    :data:`FIGURES` found under ``plots`` copied beside it (``figures/``); only the report's own
+    figures are written or removed there."""
     agg = aggregate(rows)
     out_path = Path(out)
     figdir = out_path.parent / "figures"
@@ -189,8 +219,11 @@ def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds:
         *[f"- {line}" for line in ordering_checks(agg, demos=demos)],
         "",
         "I_l: mean length of successful episodes [steps]; I_s: control smoothness after Mysore et al. "
-        "(lower is smoother).",
+        "(lower is smoother). 95 % interval: a percentile bootstrap over the seeds and, within each, its "
+        "evaluation goals (`gcpo.quality.success_interval`); two methods are ranked only when their "
+        "intervals separate.",
         "",
+        *([*ablation_sections(runs, METHOD_LABELS, PAPER_TABLE2_NMR), ""] if runs else []),
         "## Figures",
         "",
         *links,

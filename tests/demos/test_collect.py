@@ -164,7 +164,7 @@ def _params(tmp_path: Path, **override) -> Path:
         else:
             section[k] = v
     p = tmp_path / "params.yaml"
-    env = {"goal_space": "easy", "reward_type": "NMR", "delta": 0.058, "n_r": 10, "max_episode_steps": 400, "gamma": 0.995}
+    env = {"goal_space": "easy", "reward_type": "NMR", "delta": 0.058, "n_r": 10, "max_episode_steps": 400, "gamma": 0.995, "frame_stack": 1}
     compute = {"backend": "local", "address": None, "cpus_per_task": 1, "env_workers": 1}
     p.write_text(yaml.safe_dump({"env": env, "collect_demos": section, "compute": compute}))
     return p

@@ -1,0 +1,343 @@
+"""The report's ablation tables: the paper's Table 2 at every demonstration level, its Table 3
+(N x kappa per self-curriculum method) and its Table 8 (demonstration quantity and goal
+distribution), each cell from a *run*: this workspace's pipeline run, or an experiment that
+``python -m gcpo.experiments collect`` kept in the experiments file (``reports/experiments.json``).
+
+A run fills a cell when its params have the cell's values and every param it changed against the
+commit it was run from is one the cell names, or one that cannot change the cell's numbers
+(:data:`FREE_KEYS`: the speed knobs, and ``refine_demos.iterations``, since D^k is the same for
+any number of iterations >= k). A cell no run fills reads ``not run``. The paper's figures stand
+beside ours in each cell (``ours (paper)``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from gcpo.experiments import flatten_params as flatten
+from gcpo.files import InputError, read_json
+from gcpo.pipeline.common import EVAL_METHODS
+from gcpo.quality import success_interval
+
+FREE_KEYS: tuple[str, ...] = (
+    "refine_demos.iterations",
+    "collect_demos.n_workers",
+    "collect_demos.chunk_size",
+    "refine_demos.n_workers",
+    "refine_demos.chunk_size",
+    "evaluate.n_envs",
+    "compute.",
+)
+"""params a run may have changed without leaving the cell it fills (a trailing dot: a section)"""
+
+PAPER_DEMOS: dict[int, dict[str, Any]] = {
+    # the paper's Table 2 (demonstration columns) and appendix E: #traj, traj length, coverage %
+    0: {"n": 10264, "length": (281.83, 149.48), "coverage": 20.24},
+    1: {"n": 27021, "length": (119.64, 47.55), "coverage": None},
+    2: {"n": 34952, "length": (115.76, 45.65), "coverage": None},
+    3: {"n": 39835, "length": (116.56, 47.62), "coverage": 78.55},
+}
+"""the paper's demonstration sets D_E^0..D_E^3 (on its 50,715-goal grid)"""
+
+PAPER_TABLE3: dict[str, dict[tuple[int, float], tuple[float, float]]] = {
+    "rig": {(32, 0.9): (46.28, 1.10), (96, 0.9): (47.22, 1.51), (320, 0.9): (49.03, 1.54),
+            (32, 0.99): (47.23, 0.88), (96, 0.99): (46.49, 2.97), (320, 0.99): (47.62, 1.34),
+            (32, 0.995): (46.14, 4.79), (96, 0.995): (47.75, 1.70), (320, 0.995): (48.13, 2.01)},
+    "discern": {(32, 0.9): (46.92, 3.54), (96, 0.9): (47.20, 2.49), (320, 0.9): (49.36, 1.91),
+                (32, 0.99): (45.43, 1.52), (96, 0.99): (48.59, 3.94), (320, 0.99): (48.18, 2.51),
+                (32, 0.995): (47.06, 2.51), (96, 0.995): (47.36, 1.98), (320, 0.995): (50.08, 1.07)},
+    "mega": {(32, 0.9): (42.58, 1.69), (96, 0.9): (45.87, 3.09), (320, 0.9): (48.62, 2.35),
+             (32, 0.99): (43.35, 1.00), (96, 0.99): (45.06, 1.30), (320, 0.99): (49.21, 2.23),
+             (32, 0.995): (43.56, 0.63), (96, 0.995): (46.42, 2.42), (320, 0.995): (46.19, 4.27)},
+}  # fmt: skip
+"""the paper's Table 3: GCPO NMR success % per (N, kappa), on D_E^0 (its MEGA cell N = 96,
+kappa = 0.9 is Table 2's GCPO on D_E^0)"""
+
+TABLE3_DEMOS = 0
+"""the demonstration level of the paper's Table 3"""
+TABLE3_N = (32, 96, 320)
+TABLE3_KAPPA = (0.9, 0.99, 0.995)
+SAMPLER_LABELS = {"mega": "MEGA", "rig": "RIG", "discern": "DISCERN"}
+
+PAPER_TABLE8: dict[str, tuple[tuple[float, float] | str, tuple[float, float] | str]] = {
+    "10%": ((13.74, 0.99), (39.18, 2.64)),
+    "50%": ("96.53 % of 100 %", "95.94 % of 100 %"),
+    "100%": ((17.08, 0.57), (45.06, 1.30)),
+    "1000": ("–", "–"),
+    "chi90": ((1.18, 0.38), (3.34, 0.61)),
+}
+"""the paper's Table 8 (VVC rows: BC, GCPO NMR success %) and section 4.3.1 (50 %, relative)"""
+
+_NO_GOALS = {"pretrain_bc.goals.v": None, "pretrain_bc.goals.mu": None, "pretrain_bc.goals.chi": None}
+TABLE8_ROWS: tuple[tuple[str, str, dict[str, Any]], ...] = (
+    ("10%", "10 % of D_E^{k}", {"pretrain_bc.fraction": 0.1, "pretrain_bc.count": 0, **_NO_GOALS}),
+    ("50%", "50 % of D_E^{k}", {"pretrain_bc.fraction": 0.5, "pretrain_bc.count": 0, **_NO_GOALS}),
+    ("100%", "D_E^{k}", {"pretrain_bc.fraction": 1.0, "pretrain_bc.count": 0, **_NO_GOALS}),
+    ("1000", "1000 of D_E^{k}", {"pretrain_bc.fraction": 1.0, "pretrain_bc.count": 1000, **_NO_GOALS}),
+    ("chi90", "D_[chi=90] of D_E^{k}", {"pretrain_bc.fraction": 1.0, "pretrain_bc.count": 0,
+                                        "pretrain_bc.goals.v": None, "pretrain_bc.goals.mu": None,
+                                        "pretrain_bc.goals.chi": [90, 90]}),
+)  # fmt: skip
+"""Table 8's rows: key, label, the BC params that define it (with ``pretrain_bc.demos`` = the level)"""
+
+LEVEL_METHODS = ("bc", "gcpo_no_curriculum", "gcpo")
+
+
+@dataclass
+class Run:
+    """A pipeline run the tables can read: its name, the params it ran with (flattened to dotted
+    keys), the ones it changed against its baseline, and its metrics files (path -> data)."""
+
+    name: str
+    params: dict[str, Any]
+    changed: dict[str, Any] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool) and not isinstance(b, bool):
+        return float(a) == float(b)
+    return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+
+
+def _free(key: str) -> bool:
+    return any(key == f or (f.endswith(".") and key.startswith(f)) for f in FREE_KEYS)
+
+
+def fills(run: Run, spec: Mapping[str, Any]) -> bool:
+    """Whether ``run`` fills the cell ``spec`` (dotted key -> value): it has every value, and
+    changed nothing else but :data:`FREE_KEYS`."""
+    if not all(k in run.params and _same(run.params[k], v) for k, v in spec.items()):
+        return False
+    return all(k in spec or _free(k) for k in run.changed)
+
+
+def find_run(runs: Sequence[Run], spec: Mapping[str, Any], needs: str) -> Run | None:
+    """The first run that fills ``spec`` and has the metrics file ``needs``."""
+    for r in runs:
+        if needs in r.metrics and fills(r, spec):
+            return r
+    return None
+
+
+def experiment_runs(path: str | Path) -> list[Run]:
+    """The finished experiments of an experiments file (``python -m gcpo.experiments collect``);
+    a file that is not one is an :class:`InputError` naming it."""
+    data = read_json(path, "experiments file", keys=["experiments"])
+    recs = data["experiments"]
+    if not isinstance(recs, list):
+        raise InputError(f"{path}: 'experiments' is not a list of experiment records")
+    runs = []
+    for i, r in enumerate(recs):
+        if not isinstance(r, Mapping) or not all(isinstance(r.get(k), Mapping) for k in ("params", "changed", "metrics")):
+            raise InputError(f"{path}: experiments[{i}] is not a record with params, changed and metrics mappings")
+        if r.get("state") == "done":
+            runs.append(Run(name=str(r.get("name")), params=dict(r["params"]), changed=dict(r["changed"]),
+                            metrics=dict(r["metrics"])))  # fmt: skip
+    return runs
+
+
+def workspace_run(params: Mapping[str, Any], metrics_dir: str | Path) -> Run:
+    """This workspace's run: ``params`` (the params file's data) and the metrics files under
+    ``metrics_dir`` that the tables read."""
+    mdir = Path(metrics_dir)
+    metrics: dict[str, Any] = {}
+    names = [f"evaluate/{m}.json" for m in EVAL_METHODS] + ["refine_demos.json", "pretrain_bc.json"]
+    for name in names:
+        f = mdir / name
+        if f.exists():
+            metrics[f"metrics/{name}"] = read_json(f, "metrics")
+    return Run(name="this run (params.yaml)", params=flatten(params), metrics=metrics)
+
+
+def seed_stat(run: Run, method: str, key: str = "success_rate_nmr") -> tuple[float, float, int] | None:
+    """Mean, population std and count over the seeds of ``run``'s evaluation of ``method``
+    (success rates in %); None when it has none."""
+    vals = [v for v, _ in _per_seed(run, method, key)]
+    if not vals:
+        return None
+    scale = 100.0 if key.startswith("success") else 1.0
+    mean = sum(vals) / len(vals) * scale
+    std = math.sqrt(sum((v * scale - mean) ** 2 for v in vals) / len(vals))
+    return mean, std, len(vals)
+
+
+def _per_seed(run: Run, method: str, key: str) -> list[tuple[float, int | None]]:
+    m = run.metrics.get(f"metrics/evaluate/{method}.json")
+    per_seed = m.get("per_seed") if isinstance(m, Mapping) else None
+    if not isinstance(per_seed, Mapping):
+        return []
+    out = []
+    for r in per_seed.values():
+        if isinstance(r, Mapping) and isinstance(r.get(key), (int, float)) and not math.isnan(float(r[key])):
+            n = r.get("n_goals")
+            out.append((float(r[key]), int(n) if isinstance(n, (int, float)) and n > 0 else None))
+    return out
+
+
+def success_ci(run: Run | None, method: str) -> tuple[float, float] | None:
+    """The 95 % bootstrap interval of ``run``'s NMR success of ``method`` in %
+    (:func:`gcpo.quality.success_interval`); None without per-seed goal counts."""
+    rows = _per_seed(run, method, "success_rate_nmr") if run is not None else []
+    if not rows or any(n is None for _, n in rows):
+        return None
+    lo, hi = success_interval([v for v, _ in rows], [n for _, n in rows])
+    return 100.0 * lo, 100.0 * hi
+
+
+def _ours(run: Run | None, method: str) -> str:
+    """``mean ± std [lo, hi]`` of ``run``'s NMR success of ``method``, or ``not run``."""
+    stat = seed_stat(run, method) if run is not None else None
+    if stat is None:
+        return "not run"
+    ci = success_ci(run, method)
+    return f"{stat[0]:.2f} ± {stat[1]:.2f}" + ("" if ci is None else f" [{ci[0]:.1f}, {ci[1]:.1f}]")
+
+
+def _paper(v: tuple[float, float] | str | None) -> str:
+    if v is None:
+        return "–"
+    return v if isinstance(v, str) else f"{v[0]:.2f} ± {v[1]:.2f}"
+
+
+def _used(runs: Sequence[Run | None]) -> str:
+    names = []
+    for r in runs:
+        if r is not None and r.name not in names:
+            names.append(r.name)
+    return "Runs: " + (", ".join(f"`{n}`" for n in names) if names else "none yet") + "."
+
+
+def levels_section(runs: Sequence[Run], labels: Mapping[str, str],
+                   paper: Mapping[str, Mapping[int, tuple[float, float]]]) -> list[str]:  # fmt: skip
+    """Table 2 at D_E^0..D_E^3: BC, GCPO w/o curriculum and GCPO per level (ours, ``paper``'s),
+    and the demonstration sets themselves (count, coverage of our grid, mean length)."""
+    used: list[Run | None] = []
+    head = "| method | " + " | ".join(f"D_E^{k}" for k in range(4)) + " |"
+    lines = [head, "|---|" + "---|" * 4]
+    for m in LEVEL_METHODS:
+        cells = []
+        for k in range(4):
+            r = find_run(runs, {"pretrain_bc.demos": k, "pretrain_bc.fraction": 1.0, "pretrain_bc.count": 0, **_NO_GOALS},
+                         f"metrics/evaluate/{m}.json")  # fmt: skip
+            used.append(r)
+            cells.append(f"{_ours(r, m)} ({_paper(paper.get(m, {}).get(k))})")
+        lines.append(f"| {labels[m]} | " + " | ".join(cells) + " |")
+    demo_lines = ["| set | #traj (ours) | #traj (paper) | coverage % (ours) | coverage % (paper) "
+                  "| traj length (ours) | traj length (paper) |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for k in range(4):
+        key = f"d{k}"
+        r = next((x for x in runs if isinstance(x.metrics.get("metrics/refine_demos.json"), Mapping)
+                  and key in x.metrics["metrics/refine_demos.json"]
+                  and all(c.startswith(("pretrain_bc.", "warmup_value.", "train_gcpo.", "train_sac_her_mega.",
+                                        "evaluate.")) or _free(c) for c in x.changed)), None)  # fmt: skip
+        used.append(r)
+        p = PAPER_DEMOS[k]
+        if r is None:
+            ours_n = ours_c = ours_l = "not run"
+        else:
+            d = r.metrics["metrics/refine_demos.json"][key]
+            ours_n = str(int(d.get("n_trajectories", 0)))
+            ours_c = f"{float(d.get('coverage_pct', float('nan'))):.2f}"
+            ours_l = f"{float(d.get('length_mean', float('nan'))):.2f} ± {float(d.get('length_std', float('nan'))):.2f}"
+        paper_c = "–" if p["coverage"] is None else f"{p['coverage']:.2f}"
+        demo_lines.append(f"| D_E^{k} | {ours_n} | {p['n']} | {ours_c} | {paper_c} | {ours_l} | {_paper(p['length'])} |")
+    return [
+        "## Table 2 at every demonstration level",
+        "",
+        "NMR success % over seeds, ours (mean ± std, then the 95 % bootstrap interval) with the paper's "
+        "Table 2 in brackets, each method trained on D_E^k "
+        "(`dvc exp run -S refine_demos.iterations=3 -S pretrain_bc.demos=k`); the rest of each run is "
+        "this run's params.",
+        "",
+        *lines,
+        "",
+        "The demonstration sets (IRPO, `stages/refine_demos.py`; coverage: of our goal grid, the paper's of its "
+        "50,715-goal grid):",
+        "",
+        *demo_lines,
+        "",
+        _used(used),
+    ]
+
+
+def table3_section(runs: Sequence[Run]) -> list[str]:
+    """Table 3: GCPO's NMR success per (N, kappa) and self-curriculum method, on D_E^0."""
+    out = [
+        "## Table 3: N × κ",
+        "",
+        f"GCPO NMR success % over seeds on D_E^{TABLE3_DEMOS}, ours (mean ± std [95 % interval]) with the "
+        "paper's Table 3 in brackets: "
+        "N goals per online evaluation (`train_gcpo.curriculum.n_eval_goals`), κ the decay of the "
+        "achieved-goal weights (`train_gcpo.curriculum.kappa`), per self-curriculum method "
+        "(`train_gcpo.curriculum.sampler`).",
+        "",
+    ]
+    used: list[Run | None] = []
+    for sampler, label in SAMPLER_LABELS.items():
+        lines = [f"| {label}: κ \\ N | " + " | ".join(str(n) for n in TABLE3_N) + " |", "|---|" + "---|" * len(TABLE3_N)]
+        sums: dict[int, list[float]] = {n: [] for n in TABLE3_N}
+        for kappa in TABLE3_KAPPA:
+            cells = []
+            for n in TABLE3_N:
+                spec = {"pretrain_bc.demos": TABLE3_DEMOS, "train_gcpo.curriculum.sampler": sampler,
+                        "train_gcpo.curriculum.n_eval_goals": n, "train_gcpo.curriculum.kappa": kappa}  # fmt: skip
+                r = find_run(runs, spec, "metrics/evaluate/gcpo.json")
+                used.append(r)
+                ours = seed_stat(r, "gcpo") if r is not None else None
+                if ours is not None:
+                    sums[n].append(ours[0])
+                cells.append(f"{_ours(r, 'gcpo')} ({_paper(PAPER_TABLE3[sampler][(n, kappa)])})")
+            lines.append(f"| {kappa} | " + " | ".join(cells) + " |")
+        avg = []
+        for n in TABLE3_N:
+            paper_avg = sum(PAPER_TABLE3[sampler][(n, k)][0] for k in TABLE3_KAPPA) / len(TABLE3_KAPPA)
+            ours_avg = f"{sum(sums[n]) / len(sums[n]):.2f}" if len(sums[n]) == len(TABLE3_KAPPA) else "–"
+            avg.append(f"{ours_avg} ({paper_avg:.2f})")
+        lines.append("| avg. | " + " | ".join(avg) + " |")
+        out += [*lines, ""]
+    out.append(_used(used))
+    return out
+
+
+def table8_section(runs: Sequence[Run]) -> list[str]:
+    """Table 8: BC and GCPO on part of the demonstrations (a fraction, a count, one heading)."""
+    lines = ["| demonstrations | #demos used | BC (ours) | BC (paper) | GCPO (ours) | GCPO (paper) |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
+    used: list[Run | None] = []
+    for level in (0, 1):
+        for key, label, spec in TABLE8_ROWS:
+            spec = {"pretrain_bc.demos": level, **spec}
+            r_bc = find_run(runs, spec, "metrics/evaluate/bc.json")
+            r_g = find_run(runs, spec, "metrics/evaluate/gcpo.json")
+            used += [r_bc, r_g]
+            n_used = "–"
+            src = r_bc or r_g
+            if src is not None and isinstance(src.metrics.get("metrics/pretrain_bc.json"), Mapping):
+                v = src.metrics["metrics/pretrain_bc.json"].get("n_demos_used")
+                n_used = str(int(v)) if isinstance(v, (int, float)) else "–"
+            paper = PAPER_TABLE8[key] if level == 0 else ("–", "–")
+            lines.append(f"| {label.format(k=level)} | {n_used} | {_ours(r_bc, 'bc')} | {_paper(paper[0])} | "
+                         f"{_ours(r_g, 'gcpo')} | {_paper(paper[1])} |")  # fmt: skip
+    return [
+        "## Table 8: demonstration quantity and goal distribution",
+        "",
+        "NMR success % over seeds of BC and GCPO pre-trained on part of D_E^k: a fraction "
+        "(`pretrain_bc.fraction`), a number drawn at random (`pretrain_bc.count`), or the goals of one "
+        "heading (`pretrain_bc.goals.chi=[90,90]`). The paper's rows are on its D_E = D_E^0 "
+        "(10,264 demonstrations, 1000 for its 10 %, 144 at chi = 90).",
+        "",
+        *lines,
+        "",
+        _used(used),
+    ]
+
+
+def ablation_sections(runs: Sequence[Run], labels: Mapping[str, str],
+                      paper_table2: Mapping[str, Mapping[int, tuple[float, float]]]) -> list[str]:  # fmt: skip
+    """The three sections, in the report's order, separated by blank lines."""
+    return [*levels_section(runs, labels, paper_table2), "", *table3_section(runs), "", *table8_section(runs)]
