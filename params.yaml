@@ -134,6 +134,7 @@ train_gcpo:               # KL-regularised PPO + online self-curriculum (Algorit
     n_components: 3
     min_goals: 10
     n_candidates: 20      # M
+    candidates: mixture   # MEGA's candidates from: mixture (the fitted p_ag) | buffer (the achieved goals)
     reg_covar: 0.001
 
 train_sac_her_mega:       # the off-policy baseline: SAC + HER (Markovian reward) + MEGA goals

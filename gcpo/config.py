@@ -578,6 +578,10 @@ class CurriculumParams:
     n_components: int = spec(3, "Gaussian-mixture components", ge=1)
     min_goals: int = spec(10, "achieved goals needed before the mixture is fitted", ge=1)
     n_candidates: int = spec(20, "M: MEGA's generate-and-test candidates", ge=1)
+    candidates: str = spec(
+        "mixture", "where MEGA's M candidates come from: the fitted mixture, or the buffered achieved goals "
+        "(by weight; the original MEGA's replay buffer, the paper's supp(p_ag))", choices=("mixture", "buffer"),
+    )
     reg_covar: float = spec(1e-3, "covariance regularisation (normalised goal space)", gt=0.0)
 
     def validate(self, prefix: str) -> None:

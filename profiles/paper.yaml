@@ -152,6 +152,7 @@ train_gcpo:
     n_components: 3
     min_goals: 10
     n_candidates: 20
+    candidates: mixture
     reg_covar: 0.001
 train_sac_her_mega:
   total_steps: 10000000

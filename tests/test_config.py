@@ -81,6 +81,7 @@ def test_shipped_params_have_no_extra_sections():
         (BCParams, {"goals": [0, 1]}, "pretrain_bc.goals = [0, 1] has the wrong type"),
         (EnvParams, {"delta": -0.1}, "env.delta = -0.1 is out of range; allowed: > 0.0"),
         (EnvParams, {"n_r": 0}, "env.n_r = 0 is out of range; allowed: >= 1"),
+        (TrainParams, {"curriculum": {"candidates": "replay"}}, "train_gcpo.curriculum.candidates = 'replay' is not allowed; allowed: one of 'mixture', 'buffer'"),
         (EnvParams, {"frame_stack": 0}, "env.frame_stack = 0 is out of range; allowed: >= 1 and <= 32"),
         (EnvParams, {"frame_stack": 33}, "env.frame_stack = 33 is out of range; allowed: >= 1 and <= 32"),
         (EnvParams, {"frame_stack": 2.0}, "env.frame_stack = 2.0 has the wrong type; allowed: an integer"),

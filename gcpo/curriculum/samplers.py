@@ -340,27 +340,55 @@ class RigSampler(DensitySampler):
 
 
 class MegaSampler(DensitySampler):
-    r"""MEGA: for each goal draw ``M`` candidates :math:`c_j \sim p_{ag}`
-    (restricted to the box) and return :math:`\arg\min_j p_{ag}(c_j)`.
+    r"""MEGA: for each goal draw ``M`` candidates and return the one of lowest fitted achieved-goal
+    density, :math:`\arg\min_j p_{ag}(c_j)`.
 
     Minimising the achieved-goal density pushes training towards the
     frontier of what the agent can already reach.
 
+    Where the candidates come from (``candidates``):
+
+    - ``"mixture"``: drawn from the fitted mixture :math:`p_{ag}` itself (restricted to the
+      box). The argmin then lands in the mixture's tails, which may lie beyond anything the
+      policy achieved.
+    - ``"buffer"``: drawn from the buffered achieved goals, each with probability proportional to
+      its weight (the empirical, kappa-weighted :math:`p_{ag}`), as the original MEGA draws them
+      from its replay buffer and the paper's generate-and-test step from
+      :math:`supp(p_{ag})`: every behavioural goal is one the policy has achieved.
+
     Args:
         n_candidates: ``M``, candidates per returned goal (``M = 1`` is RIG).
+        candidates: ``"mixture"`` or ``"buffer"``.
     """
 
     name = "mega"
+    CANDIDATE_SOURCES = ("mixture", "buffer")
 
-    def __init__(self, *, n_candidates: int = 100, **kwargs: Any) -> None:
+    def __init__(self, *, n_candidates: int = 100, candidates: str = "mixture", **kwargs: Any) -> None:
         super().__init__(**kwargs)
         if isinstance(n_candidates, bool) or int(n_candidates) != n_candidates or n_candidates < 1:
             raise ValueError(f"n_candidates must be a positive integer, got {n_candidates!r}")
+        if candidates not in self.CANDIDATE_SOURCES:
+            raise ValueError(f"candidates = {candidates!r}; allowed: one of {list(self.CANDIDATE_SOURCES)}")
         self.n_candidates = int(n_candidates)
+        self.candidates = candidates
+        self._pool: np.ndarray | None = None  # the buffered goals (in the box) and their probabilities
+        self._pool_p: np.ndarray | None = None
+
+    def update(self, buffer: GoalBuffer) -> None:
+        super().update(buffer)
+        if self.candidates == "buffer" and self._fitted:
+            w = np.asarray(buffer.weights, dtype=np.float64)
+            self._pool = self.scaler.clip(np.asarray(buffer.goals, dtype=np.float64)[w > 0])
+            self._pool_p = w[w > 0] / w[w > 0].sum()
 
     def _sample(self, n: int) -> np.ndarray:
         m = self.n_candidates
-        cand = self._sample_density(n * m)  # (n*m, d), already clipped
+        if self.candidates == "buffer":
+            assert self._pool is not None and self._pool_p is not None
+            cand = self._pool[self.rng.choice(len(self._pool), size=n * m, p=self._pool_p)]
+        else:
+            cand = self._sample_density(n * m)  # (n*m, d), already clipped
         log_p = self.gmm.score_samples(self.scaler.transform(cand)).reshape(n, m)
         best = np.argmin(log_p, axis=1)
         return cand.reshape(n, m, self.goal_dim)[np.arange(n), best]
@@ -433,11 +461,13 @@ def make_sampler(
     n_init: int = 1,
     support_threshold: float = 1e-3,
     jitter: float = 0.0,
+    candidates: str = "mixture",
 ) -> GoalSampler:
     """Build a sampler by name: one of ``mega``, ``rig``, ``discern``, ``none``, ``expert``.
 
     Names are case-insensitive; ``"uniform"`` and ``None`` mean ``"none"``.
-    Parameters irrelevant to the chosen sampler are ignored.
+    Parameters irrelevant to the chosen sampler are ignored (``candidates``: MEGA's candidate
+    source, :class:`MegaSampler`).
 
     Raises:
         ValueError: for an unknown name (the message names it and lists the
@@ -464,7 +494,7 @@ def make_sampler(
         n_init=n_init,
     )
     if key == "mega":
-        return MegaSampler(n_candidates=n_candidates, **density)
+        return MegaSampler(n_candidates=n_candidates, candidates=candidates, **density)
     if key == "rig":
         return RigSampler(**density)
     return DiscernSampler(support_threshold=support_threshold, **density)

@@ -27,7 +27,7 @@ def make_curriculum(c: CurriculumParams, env: EnvParams, seed: int, expert_goals
     sampler = make_sampler(
         c.sampler, low=space.low_array, high=space.high_array, rng=np.random.default_rng(seed),
         n_components=c.n_components, min_goals=c.min_goals, n_candidates=c.n_candidates, reg_covar=c.reg_covar,
-        expert_goals=expert_goals if c.sampler == "expert" else None,
+        expert_goals=expert_goals if c.sampler == "expert" else None, candidates=c.candidates,
     )
     return Curriculum(sampler=sampler, kappa=c.kappa)
 

@@ -164,6 +164,31 @@ def test_mega_selects_argmin_of_candidates() -> None:
     np.testing.assert_array_equal(s.sample(64), r.sample(64))
 
 
+def test_mega_buffer_candidates_are_achieved_goals_by_weight() -> None:
+    buf = _mixture_buffer()
+    buf.decay(0.5)  # the first goals weigh half of the later ones
+    late = np.clip(np.random.default_rng(9).normal([200.0, 20.0, 40.0], [5.0, 5.0, 5.0], size=(200, 3)), LOW, HIGH)
+    buf.add(late)
+    mix = _sampler("mega", seed=3)
+    pool = _sampler("mega", seed=3, candidates="buffer")
+    for s in (mix, pool):
+        s.update(buf)
+    g = pool.sample(300)
+    # every behavioural goal is one of the buffered achieved goals
+    assert all(np.any(np.all(buf.goals == x, axis=1)) for x in g)
+    # the mixture's candidates are new points; each pick is its M candidates' lowest density
+    assert not any(np.any(np.all(buf.goals == x, axis=1)) for x in mix.sample(50))
+    assert pool.log_density(g).mean() < pool.log_density(buf.goals).mean()
+    # M = 1: a draw from the buffer by weight (the later goals twice as likely per goal)
+    one = _sampler("mega", seed=4, candidates="buffer", n_candidates=1)
+    one.update(buf)
+    d = one.sample(6000)
+    is_late = np.array([np.any(np.all(late == x, axis=1)) for x in d])
+    assert is_late.mean() == pytest.approx(200 * 1.0 / (400 * 0.5 + 200 * 1.0), abs=0.03)
+    with pytest.raises(ValueError, match="candidates = 'replay'"):
+        _sampler("mega", candidates="replay")
+
+
 def test_rig_reproduces_mixture() -> None:
     s = _sampler("rig", seed=2)
     s.update(_mixture_buffer())
