@@ -371,15 +371,16 @@ stages:
             cache: false
 
   report:
-    cmd: python stages/report.py --params params.yaml --metrics metrics --plots plots --experiments reports/experiments.json --out reports/results.md
+    cmd: python stages/report.py --params params.yaml --metrics metrics --plots plots --demos data/demos --bc models/bc --experiments reports/experiments.json --out reports/results.md
     deps:
       - metrics/evaluate/bc.json
       - metrics/evaluate/gcpo.json
       - metrics/evaluate/gcpo_no_curriculum.json
       - metrics/evaluate/gcpo_no_pretrain.json
       - metrics/evaluate/sac_her_mega.json
-      - metrics/refine_demos.json
-      - metrics/pretrain_bc.json
+      - data/demos/d0       # the sets' summaries (no timings, unlike metrics/refine_demos.json)
+      - data/demos/refined
+      - models/bc           # seed_*/metrics.json: the demonstrations BC used
       - reports/experiments.json    # the experiments' results (python -m gcpo.experiments collect), tracked by git
       - stages/report.py
       - gcpo/__init__.py

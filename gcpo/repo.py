@@ -96,8 +96,8 @@ def run_in(cmd: list[str], cwd: Path, env: Mapping[str, str], timeout: float | N
 
 
 def make_pipeline_repo(dest: Path, params: Mapping[str, Any], *, source: Path = PROJECT) -> dict[str, str]:
-    """Copy the pipeline's files from ``source`` into ``dest`` with ``params`` as its params.yaml,
-    ``git init`` and ``dvc init`` it, commit, and return the environment to run ``dvc`` in it with
+    """Copy the pipeline's files from ``source`` into ``dest`` with ``params`` as its params.yaml
+    and an empty experiments file (``reports/experiments.json``), ``git init`` and ``dvc init`` it, commit, and return the environment to run ``dvc`` in it with
     (this interpreter's folder first on ``PATH``, the copy first on ``PYTHONPATH``, DVC analytics off)."""
     import yaml
 
@@ -110,6 +110,9 @@ def make_pipeline_repo(dest: Path, params: Mapping[str, Any], *, source: Path = 
     for name in COPIED_DIRS:
         shutil.copytree(source / name, dest / name, ignore=shutil.ignore_patterns("__pycache__"), dirs_exist_ok=True)
     (dest / "params.yaml").write_text(yaml.safe_dump(dict(params), sort_keys=False))
+    # the report's experiments file: none yet (the checkout's experiments ran on its own params)
+    (dest / "reports").mkdir(exist_ok=True)
+    (dest / "reports" / "experiments.json").write_text('{"experiments": []}\n')
     # the copy's own gcpo, not the installed one, runs its stages
     env = dict(os.environ, DVC_NO_ANALYTICS="1", PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
                PYTHONPATH=os.pathsep.join(p for p in (str(dest.resolve()), os.environ.get("PYTHONPATH", "")) if p))

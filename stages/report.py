@@ -1,7 +1,7 @@
 """Stage ``report``: ``reports/results.md``, our Table 2 beside the paper's, with the figures.
 
-    python stages/report.py --params params.yaml --metrics metrics --plots plots \
-        --experiments reports/experiments.json --out reports/results.md
+    python stages/report.py --params params.yaml --metrics metrics --plots plots --demos data/demos \
+        --bc models/bc --experiments reports/experiments.json --out reports/results.md
 
 The work: :func:`gcpo.pipeline.report.run`.
 """
@@ -20,6 +20,8 @@ def stage(argv: list[str] | None = None) -> None:
     ap = parser(__doc__)
     ap.add_argument("--metrics", default="metrics")
     ap.add_argument("--plots", default="plots")
+    ap.add_argument("--demos", default=None, help="the demonstration sets (d0/, refined/): the ablation tables' D^k")
+    ap.add_argument("--bc", default=None, help="the BC models (seed_*/metrics.json): how many demonstrations BC used")
     ap.add_argument("--experiments", default=None,
                     help="the experiments file of python -m gcpo.experiments collect (the ablation tables' runs)")
     ap.add_argument("--out", default="reports/results.md")
@@ -32,7 +34,7 @@ def stage(argv: list[str] | None = None) -> None:
     rows = evaluation_rows(args.metrics, bc.demos)
     runs = []
     if args.experiments is not None:
-        runs = [workspace_run(raw, args.metrics), *experiment_runs(args.experiments)]
+        runs = [workspace_run(raw, args.metrics, args.demos, args.bc), *experiment_runs(args.experiments)]
     run(rows, env=env, demos=bc.demos, seeds=seeds, plots=args.plots, out=args.out, runs=runs)
 
 

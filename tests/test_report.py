@@ -157,13 +157,24 @@ def test_experiment_runs_reads_finished_records_and_names_a_bad_file(tmp_path):
         experiment_runs(tmp_path / "none.json")
 
 
-def test_workspace_run_reads_the_metrics_the_tables_use(tmp_path):
+def test_workspace_run_reads_the_evaluations_the_sets_and_bc(tmp_path):
     (tmp_path / "evaluate").mkdir()
     (tmp_path / "evaluate" / "bc.json").write_text(json.dumps(_eval([0.3])))
-    (tmp_path / "refine_demos.json").write_text(json.dumps({"d0": {}}))
-    r = workspace_run(_BASE_PARAMS, tmp_path)
-    assert sorted(r.metrics) == ["metrics/evaluate/bc.json", "metrics/refine_demos.json"]
+    demos = tmp_path / "demos"
+    for sub, n in (("d0", 1209), ("refined/d1", 1493)):
+        (demos / sub).mkdir(parents=True)
+        (demos / sub / "meta.json").write_text(json.dumps({"summary": {"n_trajectories": n, "coverage_pct": 40.0}}))
+    (demos / "refined" / "index.json").write_text(json.dumps({"iterations": 1, "sets": ["d1"]}))
+    bc = tmp_path / "bc"
+    for seed, n in ((0, 1000), (1, 1002)):
+        (bc / f"seed_{seed}").mkdir(parents=True)
+        (bc / f"seed_{seed}" / "metrics.json").write_text(json.dumps({"n_demos_used": n}))
+    r = workspace_run(_BASE_PARAMS, tmp_path, demos, bc)
+    assert sorted(r.metrics) == ["metrics/evaluate/bc.json", "metrics/pretrain_bc.json", "metrics/refine_demos.json"]
+    assert r.metrics["metrics/refine_demos.json"]["d1"]["n_trajectories"] == 1493
+    assert r.metrics["metrics/pretrain_bc.json"] == {"n_demos_used": 1001.0}
     assert r.params["pretrain_bc.goals.chi"] is None and r.changed == {}
+    assert sorted(workspace_run(_BASE_PARAMS, tmp_path).metrics) == ["metrics/evaluate/bc.json"]
 
 
 # ---------------------------------------------------------------------------- intervals

@@ -141,16 +141,36 @@ def experiment_runs(path: str | Path) -> list[Run]:
     return runs
 
 
-def workspace_run(params: Mapping[str, Any], metrics_dir: str | Path) -> Run:
-    """This workspace's run: ``params`` (the params file's data) and the metrics files under
-    ``metrics_dir`` that the tables read."""
+def workspace_run(params: Mapping[str, Any], metrics_dir: str | Path, demos_dir: str | Path | None = None,
+                  bc_dir: str | Path | None = None) -> Run:  # fmt: skip
+    """This workspace's run: ``params`` (the params file's data), the evaluation metrics under
+    ``metrics_dir``, and what the tables read of its demonstration sets (each set's summary in
+    ``demos_dir``: ``d0/`` and ``refined/d<k>/``) and of its BC models (``bc_dir/seed_*/``). Those
+    are read from the outputs themselves, which hold no timings, so that a forced re-run of a
+    stage that writes the same bytes leaves the report up to date."""
     mdir = Path(metrics_dir)
     metrics: dict[str, Any] = {}
-    names = [f"evaluate/{m}.json" for m in EVAL_METHODS] + ["refine_demos.json", "pretrain_bc.json"]
-    for name in names:
-        f = mdir / name
+    for m in EVAL_METHODS:
+        f = mdir / "evaluate" / f"{m}.json"
         if f.exists():
-            metrics[f"metrics/{name}"] = read_json(f, "metrics")
+            metrics[f"metrics/evaluate/{m}.json"] = read_json(f, "metrics")
+    if demos_dir is not None:
+        sets: dict[str, Any] = {}
+        d0 = Path(demos_dir) / "d0" / "meta.json"
+        if d0.exists():
+            sets["d0"] = read_json(d0, "demonstration set", keys=["summary"])["summary"]
+        index = Path(demos_dir) / "refined" / "index.json"
+        if index.exists():
+            for name in read_json(index, "refined sets index", keys=["sets"])["sets"]:
+                meta = Path(demos_dir) / "refined" / str(name) / "meta.json"
+                sets[str(name)] = read_json(meta, "demonstration set", keys=["summary"])["summary"]
+        if sets:
+            metrics["metrics/refine_demos.json"] = sets
+    if bc_dir is not None:
+        used = [read_json(f, "BC metrics").get("n_demos_used") for f in sorted(Path(bc_dir).glob("seed_*/metrics.json"))]
+        used = [u for u in used if isinstance(u, (int, float))]
+        if used:
+            metrics["metrics/pretrain_bc.json"] = {"n_demos_used": sum(used) / len(used)}
     return Run(name="this run (params.yaml)", params=flatten(params), metrics=metrics)
 
 
