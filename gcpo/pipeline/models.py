@@ -46,24 +46,30 @@ def _reproducible_sb3_data(body: bytes) -> bytes:
 def save_model(model, path: str | Path, *, exclude: Sequence[str] = ()) -> None:
     """``model.save`` atomically and byte-reproducibly: without the episode-statistics buffers
     (their entries carry wall-clock times) and ``start_time``, pickled items without their
-    ``str()`` dumps (:func:`_reproducible_sb3_data`), and every zip entry dated 1980-01-01, so the
-    same params write the same bytes and DVC sees an unchanged output."""
-    import zipfile
-
+    ``str()`` dumps (:func:`_reproducible_sb3_data`), SB3's ``system_info.txt`` without its OS line
+    (the kernel's version: another machine would write other bytes for the same weights), and every
+    zip entry dated 1980-01-01, so the same params write the same bytes and DVC sees an unchanged
+    output."""
     raw = io.BytesIO()
     model.save(raw, exclude=[*exclude, "ep_info_buffer", "ep_success_buffer", "start_time"])
-    raw.seek(0)
+    body = reproducible_sb3_zip(raw.getvalue())
+    atomic_write(path, lambda tmp: tmp.write_bytes(body), suffix=".zip")
 
-    def write(tmp: Path) -> None:
-        with zipfile.ZipFile(raw) as src, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as dst:
-            for info in src.infolist():
-                body = src.read(info.filename)
-                if info.filename == "data":
-                    body = _reproducible_sb3_data(body)
-                entry = zip_entry(info.filename, info.compress_type)
-                dst.writestr(entry, body)
 
-    atomic_write(path, write, suffix=".zip")
+def reproducible_sb3_zip(data: bytes) -> bytes:
+    """An SB3 model zip as :func:`save_model` writes it (idempotent)."""
+    import zipfile
+
+    out = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(data)) as src, zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            body = src.read(info.filename)
+            if info.filename == "data":
+                body = _reproducible_sb3_data(body)
+            elif info.filename == "system_info.txt":
+                body = b"".join(line for line in body.splitlines(keepends=True) if not line.startswith(b"- OS:"))
+            dst.writestr(zip_entry(info.filename, info.compress_type), body)
+    return out.getvalue()
 
 
 def learning_rate(ppo: PPOParams) -> float | Callable[[float], float]:

@@ -6,7 +6,7 @@ from dataclasses import replace
 import torch as th
 
 from gcpo.config import EnvParams, PPOParams
-from gcpo.pipeline.models import build_kl_ppo, save_model
+from gcpo.pipeline.models import build_kl_ppo, reproducible_sb3_zip, save_model
 from gcpo.rl import KLRegularizedPPO
 
 
@@ -27,3 +27,22 @@ def test_saved_model_is_byte_reproducible_and_loads(tmp_path):
     for k, v in models[0].policy.state_dict().items():
         assert th.equal(v, back.policy.state_dict()[k]), k
     assert back.kl_coef == models[0].kl_coef and back.n_steps == 400
+
+
+def test_saved_model_does_not_depend_on_the_machine(tmp_path, monkeypatch):
+    """SB3 writes the kernel's version into system_info.txt; save_model leaves that line out, so
+    another machine writes the same bytes for the same weights (the package versions stay)."""
+    import platform
+    import zipfile
+
+    ppo = replace(PPOParams(), n_envs=2, n_steps=400, batch_size=200, n_epochs=1)
+    model = build_kl_ppo(env=EnvParams(), ppo=ppo, seed=0)
+    save_model(model, tmp_path / "here.zip")
+    monkeypatch.setattr(platform, "version", lambda: "#1 SMP another kernel")
+    monkeypatch.setattr(platform, "platform", lambda *a, **k: "Linux-0.0.1-other-x86_64")
+    save_model(model, tmp_path / "there.zip")
+    assert (tmp_path / "here.zip").read_bytes() == (tmp_path / "there.zip").read_bytes()
+    info = zipfile.ZipFile(tmp_path / "here.zip").read("system_info.txt").decode()
+    assert "- OS:" not in info and "- Stable-Baselines3: " in info and "- PyTorch: " in info
+    data = (tmp_path / "here.zip").read_bytes()
+    assert reproducible_sb3_zip(data) == data  # idempotent
