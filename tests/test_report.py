@@ -217,3 +217,15 @@ def test_ablation_cells_show_the_interval_when_the_goal_counts_are_known():
     text = "\n".join(ablation_sections([run], METHOD_LABELS, PAPER_TABLE2_NMR))
     row = next(x for x in text.splitlines() if x.startswith("| GCPO |"))
     assert row.split(" | ")[2].startswith("52.00 ± 2.00 [") and row.split(" | ")[2].endswith("] (49.12 ± 1.67)")
+
+
+def test_frame_stacking_rows_come_from_runs_that_changed_only_the_stack():
+    base = Run(name="this run (params.yaml)", params={**flatten(_BASE_PARAMS), "env.frame_stack": 1},
+               metrics={"metrics/evaluate/gcpo.json": _eval([0.5, 0.54])})  # fmt: skip
+    stacked = _run("fs4", {"env.frame_stack": 4}, {"metrics/evaluate/gcpo.json": _eval([0.4, 0.42]),
+                                                   "metrics/evaluate/sac_her_mega.json": _eval([0.0, 0.01])})  # fmt: skip
+    other = _run("fs4-k", {"env.frame_stack": 4, "train_gcpo.curriculum.kappa": 0.99},
+                 {"metrics/evaluate/bc.json": _eval([0.3, 0.3])})  # fmt: skip
+    lines = "\n".join(ablation_sections([base, stacked, other], METHOD_LABELS, PAPER_TABLE2_NMR)).splitlines()
+    assert "| 1 | not run | 52.00 ± 2.00 | not run |" in lines
+    assert "| 4 | not run | 41.00 ± 1.00 | 0.50 ± 0.50 |" in lines  # fs4-k changed kappa too: not this row

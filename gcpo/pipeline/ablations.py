@@ -1,6 +1,6 @@
 """The report's ablation tables: the paper's Table 2 at every demonstration level, its Table 3
-(N x kappa per self-curriculum method) and its Table 8 (demonstration quantity and goal
-distribution), each cell from a *run*: this workspace's pipeline run, or an experiment that
+(N x kappa per self-curriculum method), its Table 8 (demonstration quantity and goal
+distribution) and its appendix F (frame stacking), each cell from a *run*: this workspace's pipeline run, or an experiment that
 ``python -m gcpo.experiments collect`` kept in the experiments file (``reports/experiments.json``).
 
 A run fills a cell when its params have the cell's values and every param it changed against the
@@ -357,7 +357,41 @@ def table8_section(runs: Sequence[Run]) -> list[str]:
     ]
 
 
+FRAME_STACKS = (1, 4)
+"""the frame-stacking rows the report always shows (others appear when a run has them)"""
+FRAME_STACK_METHODS = ("bc", "gcpo", "sac_her_mega")
+
+
+def framestack_section(runs: Sequence[Run], labels: Mapping[str, str]) -> list[str]:
+    """Appendix F: BC, GCPO and SAC+HER+MEGA with the policy's input extended to the last k
+    states (``env.frame_stack``), on this run's demonstration level."""
+    level = runs[0].params.get("pretrain_bc.demos", 1) if runs else 1
+    ks = sorted({*FRAME_STACKS, *(int(r.params["env.frame_stack"]) for r in runs if isinstance(r.params.get("env.frame_stack"), int))})
+    head = "| states seen (k) | " + " | ".join(labels[m] for m in FRAME_STACK_METHODS) + " |"
+    lines = [head, "|---|" + "---|" * len(FRAME_STACK_METHODS)]
+    used: list[Run | None] = []
+    for k in ks:
+        cells = []
+        for m in FRAME_STACK_METHODS:
+            r = find_run(runs, {"env.frame_stack": k, "pretrain_bc.demos": level}, f"metrics/evaluate/{m}.json")
+            used.append(r)
+            cells.append(_ours(r, m))
+        lines.append(f"| {k} | " + " | ".join(cells) + " |")
+    return [
+        "## Frame stacking (appendix F)",
+        "",
+        f"NMR success % over seeds (mean ± std [95 % interval]) with the policy's input extended to the last k "
+        f"states (`dvc exp run -S env.frame_stack=k`), on D_E^{level}. The paper gives no table, only its figure 8: "
+        "every method lost some success with the stacked input.",
+        "",
+        *lines,
+        "",
+        _used(used),
+    ]
+
+
 def ablation_sections(runs: Sequence[Run], labels: Mapping[str, str],
                       paper_table2: Mapping[str, Mapping[int, tuple[float, float]]]) -> list[str]:  # fmt: skip
     """The three sections, in the report's order, separated by blank lines."""
-    return [*levels_section(runs, labels, paper_table2), "", *table3_section(runs), "", *table8_section(runs)]
+    return [*levels_section(runs, labels, paper_table2), "", *table3_section(runs), "", *table8_section(runs), "",
+            *framestack_section(runs, labels)]
