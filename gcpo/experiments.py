@@ -24,9 +24,9 @@ default ``.``):
 - ``collect`` keeps the experiments' results in the repository (``--out``, default
   ``reports/experiments.json``, a file git tracks and the ``report`` stage reads): per experiment
   its name, the commit it was run from, its state, its params, the params it changed against that
-  commit and the metrics files of its evaluations, demonstrations and BC. An experiment already in
-  the file is replaced by its newer run; the others stay, so results from several machines and
-  sessions add up. ``dvc exp`` refs live in one clone; this file travels with the repository.
+  commit and the metrics files of its evaluations, demonstrations and BC. Only finished
+  experiments are kept; one already in the file is replaced by its newer run, and the others
+  stay, so results from several machines and sessions add up. ``dvc exp`` refs live in one clone; this file travels with the repository.
 - ``share push`` / ``share pull`` move experiments between machines through a shared git remote
   and a shared DVC remote: ``dvc exp push <git-remote>`` (the experiments' git refs, and their
   cached outputs to the DVC remote) and ``dvc exp pull <git-remote>`` (refs and outputs, so that
@@ -738,14 +738,12 @@ def experiment_records(shown: Sequence[Mapping[str, Any]], *, name_prefix: str =
 
 
 def merge_records(old: Sequence[Mapping[str, Any]], new: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """``old`` with each experiment of ``new`` added, or put in place of the record of the same
-    name; a record that is not done never replaces a done one. Sorted by name."""
+    """``old`` with each finished experiment of ``new`` added, or put in place of the record of
+    the same name (a queued, running or failed one has no results to keep). Sorted by name."""
     out = {str(r["name"]): dict(r) for r in old}
     for r in new:
-        prev = out.get(str(r["name"]))
-        if prev is not None and prev.get("state") == "done" and r.get("state") != "done":
-            continue
-        out[str(r["name"])] = dict(r)
+        if r.get("state") == "done":
+            out[str(r["name"])] = dict(r)
     return [out[k] for k in sorted(out)]
 
 

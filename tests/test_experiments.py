@@ -372,10 +372,10 @@ def test_records_keep_params_changes_and_metrics_of_finished_experiments_only():
     assert [r["name"] for r in experiment_records(SHOWN, name_prefix="m1-")] == ["m1-k0.9", "m1-k0.3"]
 
 
-def test_merge_replaces_by_name_and_never_a_done_record_by_an_unfinished_one():
+def test_merge_keeps_finished_experiments_and_replaces_them_by_name():
     old = [{"name": "a", "state": "done", "v": 1}, {"name": "b", "state": "done", "v": 1}]
     new = [{"name": "b", "state": "failed", "v": 2}, {"name": "c", "state": "done", "v": 2},
-           {"name": "a", "state": "done", "v": 3}]  # fmt: skip
+           {"name": "a", "state": "done", "v": 3}, {"name": "d", "state": "queued", "v": 2}]  # fmt: skip
     assert [(r["name"], r["v"]) for r in merge_records(old, new)] == [("a", 3), ("b", 1), ("c", 2)]
 
 
