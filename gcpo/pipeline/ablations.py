@@ -18,21 +18,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+import numpy as np
+
+from gcpo.config import SPEED_KNOBS
 from gcpo.experiments import flatten_params as flatten
 from gcpo.files import InputError, read_json
 from gcpo.pipeline.common import EVAL_METHODS
 from gcpo.quality import success_interval
 
-FREE_KEYS: tuple[str, ...] = (
-    "refine_demos.iterations",
-    "collect_demos.n_workers",
-    "collect_demos.chunk_size",
-    "refine_demos.n_workers",
-    "refine_demos.chunk_size",
-    "evaluate.n_envs",
-    "compute.",
+FREE_KEYS: tuple[str, ...] = ("refine_demos.iterations",) + tuple(
+    f"{section}.{key}" for section, keys in SPEED_KNOBS.items() for key in keys
 )
-"""params a run may have changed without leaving the cell it fills (a trailing dot: a section)"""
+"""params a run may have changed without leaving the cell it fills: the speed knobs
+(:data:`gcpo.config.SPEED_KNOBS`) and the number of refinement iterations"""
 
 PAPER_DEMOS: dict[int, dict[str, Any]] = {
     # the paper's Table 2 (demonstration columns) and appendix E: #traj, traj length, coverage %
@@ -105,7 +103,7 @@ def _same(a: Any, b: Any) -> bool:
 
 
 def _free(key: str) -> bool:
-    return any(key == f or (f.endswith(".") and key.startswith(f)) for f in FREE_KEYS)
+    return key in FREE_KEYS
 
 
 def fills(run: Run, spec: Mapping[str, Any]) -> bool:
@@ -174,6 +172,19 @@ def workspace_run(params: Mapping[str, Any], metrics_dir: str | Path, demos_dir:
     return Run(name="this run (params.yaml)", params=flatten(params), metrics=metrics)
 
 
+def mean_std(values: Sequence[float | None]) -> tuple[float, float]:
+    """Mean and (population) std of ``values`` without None and NaN; NaN, NaN when none is left."""
+    v = np.asarray([x for x in values if x is not None and not math.isnan(x)], dtype=float)
+    if v.size == 0:
+        return float("nan"), float("nan")
+    return float(v.mean()), float(v.std(ddof=0))
+
+
+def fmt_ci(ci: tuple[float, float] | None) -> str:
+    """``[lo, hi]`` of a 95 % interval in percent, or a dash."""
+    return "–" if ci is None else f"[{ci[0]:.1f}, {ci[1]:.1f}]"
+
+
 def seed_stat(run: Run, method: str, key: str = "success_rate_nmr") -> tuple[float, float, int] | None:
     """Mean, population std and count over the seeds of ``run``'s evaluation of ``method``
     (success rates in %); None when it has none."""
@@ -181,8 +192,7 @@ def seed_stat(run: Run, method: str, key: str = "success_rate_nmr") -> tuple[flo
     if not vals:
         return None
     scale = 100.0 if key.startswith("success") else 1.0
-    mean = sum(vals) / len(vals) * scale
-    std = math.sqrt(sum((v * scale - mean) ** 2 for v in vals) / len(vals))
+    mean, std = mean_std([v * scale for v in vals])
     return mean, std, len(vals)
 
 
@@ -215,7 +225,7 @@ def _ours(run: Run | None, method: str) -> str:
     if stat is None:
         return "not run"
     ci = success_ci(run, method)
-    return f"{stat[0]:.2f} ± {stat[1]:.2f}" + ("" if ci is None else f" [{ci[0]:.1f}, {ci[1]:.1f}]")
+    return f"{stat[0]:.2f} ± {stat[1]:.2f}" + ("" if ci is None else f" {fmt_ci(ci)}")
 
 
 def _paper(v: tuple[float, float] | str | None) -> str:

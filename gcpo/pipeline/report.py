@@ -9,11 +9,10 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-import numpy as np
 
 from gcpo.config import EnvParams
 from gcpo.files import InputError, atomic_write, read_json
-from gcpo.pipeline.ablations import Run, ablation_sections
+from gcpo.pipeline.ablations import Run, ablation_sections, fmt_ci, mean_std
 from gcpo.pipeline.common import EVAL_METHODS
 from gcpo.quality import success_interval
 
@@ -58,14 +57,6 @@ FIGURES = [
 """the report's figures: the file under the plots folder, and its caption"""
 
 
-def mean_std(values: Sequence[float]) -> tuple[float, float]:
-    """Mean and (population) std of ``values`` without None and NaN; NaN, NaN when none is left."""
-    v = np.asarray([x for x in values if x is not None and not math.isnan(x)], dtype=float)
-    if v.size == 0:
-        return float("nan"), float("nan")
-    return float(v.mean()), float(v.std(ddof=0))
-
-
 def fmt(ms: tuple[float, float], digits: int = 2, general: bool = False) -> str:
     """``mean ± std``, or a dash for a NaN mean."""
     m, s = ms
@@ -94,11 +85,6 @@ def aggregate(rows: Iterable[Mapping[str, Any]]) -> dict[tuple[str, int], dict[s
 
 def _ci(v: Mapping[str, tuple[float, float]] | None) -> tuple[float, float] | None:
     return None if v is None else v.get("ci_nmr")
-
-
-def fmt_ci(ci: tuple[float, float] | None) -> str:
-    """``[lo, hi]`` of a 95 % interval in percent, or a dash."""
-    return "–" if ci is None else f"[{ci[0]:.1f}, {ci[1]:.1f}]"
 
 
 def ordering_checks(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]]], demos: int = 0) -> list[str]:
