@@ -10,7 +10,7 @@ Layer map (bottom first; an entry covers the module and its submodules, the long
 
     0 utilities       gcpo.files, gcpo.determinism, gcpo.quality, gcpo.codedeps, gcpo.layers,
                       gcpo.repo, gcpo.compute, gcpo.experiments
-    1 env             gcpo (the package's own __init__), gcpo.envs
+    1 env             gcpo (the package's own __init__), gcpo.envs, gcpo.tasks
     2 tasks data      gcpo.curriculum, gcpo.demos
     3 learners        gcpo.rl, gcpo.baselines
     4 outputs         gcpo.figures
@@ -36,6 +36,8 @@ Why these places:
   imports nothing above it (the section's dataclass, ``gcpo.config``, reads its backend names).
 - ``gcpo.experiments`` (many experiments: it drives the ``dvc`` command line) is a utility: it
   imports no other module of the package and runs none of the pipeline in its own process.
+- ``gcpo.tasks`` (the Reach and PointMaze envs, each with its demonstrator) sits with the F-16's
+  env: a task module imports its simulator and nothing of the package above the env.
 - ``gcpo.demos`` and ``gcpo.curriculum`` share a layer: both are data the learners consume (the
   demonstrations, the goal buffer and its samplers) and neither needs a learner.
 
@@ -82,7 +84,7 @@ class Layer:
 LAYERS: tuple[Layer, ...] = (
     Layer("utilities", ("gcpo.files", "gcpo.determinism", "gcpo.quality", "gcpo.codedeps", "gcpo.layers",
                         "gcpo.repo", "gcpo.compute", "gcpo.experiments")),  # fmt: skip
-    Layer("env", ("gcpo", "gcpo.envs")),
+    Layer("env", ("gcpo", "gcpo.envs", "gcpo.tasks")),
     Layer("tasks data", ("gcpo.curriculum", "gcpo.demos")),
     Layer("learners", ("gcpo.rl", "gcpo.baselines")),
     Layer("outputs", ("gcpo.figures",)),
