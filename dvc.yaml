@@ -79,8 +79,16 @@ stages:
       - gcpo/pipeline/train.py
       - gcpo/pipeline/warmup.py
       - gcpo/quality.py
-      - gcpo/rl
+      - gcpo/rl/__init__.py
+      - gcpo/rl/bc.py
+      - gcpo/rl/curriculum_callback.py
+      - gcpo/rl/evaluation.py
+      - gcpo/rl/kl_ppo.py
+      - gcpo/rl/policies.py
+      - gcpo/rl/warmup.py
+      - gcpo/rl/workers.py
       - gcpo/stage_cli.py
+      - gcpo/tasks
     params:               # not n_workers / chunk_size: speed only
       - refine_demos.seed
       - refine_demos.iterations
@@ -135,8 +143,16 @@ stages:
       - gcpo/pipeline/common.py
       - gcpo/pipeline/models.py
       - gcpo/quality.py
-      - gcpo/rl
+      - gcpo/rl/__init__.py
+      - gcpo/rl/bc.py
+      - gcpo/rl/curriculum_callback.py
+      - gcpo/rl/evaluation.py
+      - gcpo/rl/kl_ppo.py
+      - gcpo/rl/policies.py
+      - gcpo/rl/warmup.py
+      - gcpo/rl/workers.py
       - gcpo/stage_cli.py
+      - gcpo/tasks
     params:
       - pretrain_bc
       - env
@@ -174,8 +190,16 @@ stages:
       - gcpo/pipeline/models.py
       - gcpo/pipeline/warmup.py
       - gcpo/quality.py
-      - gcpo/rl
+      - gcpo/rl/__init__.py
+      - gcpo/rl/bc.py
+      - gcpo/rl/curriculum_callback.py
+      - gcpo/rl/evaluation.py
+      - gcpo/rl/kl_ppo.py
+      - gcpo/rl/policies.py
+      - gcpo/rl/warmup.py
+      - gcpo/rl/workers.py
       - gcpo/stage_cli.py
+      - gcpo/tasks
     params:
       - warmup_value
       - env
@@ -221,8 +245,16 @@ stages:
         - gcpo/pipeline/models.py
         - gcpo/pipeline/train.py
         - gcpo/quality.py
-        - gcpo/rl
+        - gcpo/rl/__init__.py
+        - gcpo/rl/bc.py
+        - gcpo/rl/curriculum_callback.py
+        - gcpo/rl/evaluation.py
+        - gcpo/rl/kl_ppo.py
+        - gcpo/rl/policies.py
+        - gcpo/rl/warmup.py
+        - gcpo/rl/workers.py
         - gcpo/stage_cli.py
+        - gcpo/tasks
       params:
         - train_gcpo.ppo
         - ${item.cur_a}
@@ -272,8 +304,16 @@ stages:
       - gcpo/pipeline/models.py
       - gcpo/pipeline/train.py
       - gcpo/quality.py
-      - gcpo/rl
+      - gcpo/rl/__init__.py
+      - gcpo/rl/bc.py
+      - gcpo/rl/curriculum_callback.py
+      - gcpo/rl/evaluation.py
+      - gcpo/rl/kl_ppo.py
+      - gcpo/rl/policies.py
+      - gcpo/rl/warmup.py
+      - gcpo/rl/workers.py
       - gcpo/stage_cli.py
+      - gcpo/tasks
     params:
       - train_gcpo
       - env
@@ -312,8 +352,16 @@ stages:
       - gcpo/pipeline/models.py
       - gcpo/pipeline/sac.py
       - gcpo/quality.py
-      - gcpo/rl
+      - gcpo/rl/__init__.py
+      - gcpo/rl/bc.py
+      - gcpo/rl/curriculum_callback.py
+      - gcpo/rl/evaluation.py
+      - gcpo/rl/kl_ppo.py
+      - gcpo/rl/policies.py
+      - gcpo/rl/warmup.py
+      - gcpo/rl/workers.py
       - gcpo/stage_cli.py
+      - gcpo/tasks
     params:
       - train_sac_her_mega
       - env
@@ -352,8 +400,16 @@ stages:
         - gcpo/pipeline/common.py
         - gcpo/pipeline/evaluate.py
         - gcpo/quality.py
-        - gcpo/rl
+        - gcpo/rl/__init__.py
+        - gcpo/rl/bc.py
+        - gcpo/rl/curriculum_callback.py
+        - gcpo/rl/evaluation.py
+        - gcpo/rl/kl_ppo.py
+        - gcpo/rl/policies.py
+        - gcpo/rl/warmup.py
+        - gcpo/rl/workers.py
         - gcpo/stage_cli.py
+        - gcpo/tasks
       params:             # not n_envs: speed only, the same results for any value
         - evaluate.seed
         - evaluate.n_goals

@@ -154,12 +154,20 @@ def goal_free_features(obs: Mapping[str, np.ndarray]) -> np.ndarray:
 
 class PolicyObservation(gym.ObservationWrapper):
     """Replace the env's ``Dict`` observation by :func:`encode_observation`'s features (of as many
-    stacked states as the env's ``observation`` holds)."""
+    stacked states as the env's ``observation`` holds), or, for an env that carries its own
+    encoding (the tasks of :mod:`gcpo.tasks`: ``encode_observation`` and ``n_policy_features``),
+    by that one's."""
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        k = env.observation_space["observation"].shape[0] // STATE_DIM
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n_features(k),), dtype=np.float32)
+        own = getattr(env.unwrapped, "encode_observation", None)
+        if own is not None:
+            self._encode = own
+            width = int(env.unwrapped.n_policy_features)
+        else:
+            self._encode = encode_observation
+            width = n_features(env.observation_space["observation"].shape[0] // STATE_DIM)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(width,), dtype=np.float32)
 
     def observation(self, observation):
-        return encode_observation(observation)
+        return self._encode(observation)

@@ -26,6 +26,8 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from gcpo.envs.encoding import PolicyObservation, encode_observation
 from gcpo.envs.vvc_env import VelocityVectorControlEnv
+from gcpo.tasks import make_goal_env
+from gcpo.tasks.base import TaskEnv
 from gcpo.files import InputError, MissingInputError, one_line
 
 GoalSource = Callable[[np.random.Generator], "np.ndarray | None"]
@@ -236,7 +238,7 @@ class ScaleReward(VecEnvWrapper):
 
 
 def _training_env(env_kwargs: dict[str, Any]) -> Monitor:
-    return Monitor(PolicyObservation(VelocityVectorControlEnv(**env_kwargs)))
+    return Monitor(PolicyObservation(make_goal_env(env_kwargs)))
 
 
 def base_vec_env(venv: VecEnv) -> VecEnv:
@@ -247,7 +249,8 @@ def base_vec_env(venv: VecEnv) -> VecEnv:
 
 
 def vvc_envs(venv: VecEnv) -> list[VelocityVectorControlEnv]:
-    """The :class:`VelocityVectorControlEnv` objects inside an in-process (``DummyVecEnv``) vec env.
+    """The goal-conditioned envs (:class:`VelocityVectorControlEnv`, or a task env of
+    :mod:`gcpo.tasks`) inside an in-process (``DummyVecEnv``) vec env.
 
     Works through VecEnv wrappers and gymnasium wrappers; raises ``TypeError`` for a vec env whose
     envs live in other processes (``SubprocVecEnv``), where a goal source cannot be shared.
@@ -259,9 +262,9 @@ def vvc_envs(venv: VecEnv) -> list[VelocityVectorControlEnv]:
             "a curriculum's goal source cannot reach envs in subprocesses"
         )
     envs = [e.unwrapped for e in base.envs]
-    bad = [type(e).__name__ for e in envs if not isinstance(e, VelocityVectorControlEnv)]
+    bad = [type(e).__name__ for e in envs if not isinstance(e, (VelocityVectorControlEnv, TaskEnv))]
     if bad:
-        raise TypeError(f"expected VelocityVectorControlEnv inside the vec env, found {bad}")
+        raise TypeError(f"expected VelocityVectorControlEnv or a gcpo.tasks env inside the vec env, found {bad}")
     return envs  # type: ignore[return-value]
 
 
@@ -299,7 +302,8 @@ def make_vec_env(
 ) -> VecEnv:
     """``n_envs`` training envs, in this process or stepped by ``n_workers`` worker processes.
 
-    Each env is ``Monitor(PolicyObservation(VelocityVectorControlEnv(**env_kwargs)))``; env ``i``
+    Each env is ``Monitor(PolicyObservation(make_goal_env(env_kwargs)))`` (the F-16 without a
+    ``task`` key, see :func:`gcpo.tasks.make_goal_env`); env ``i``
     is seeded with ``seed + i`` at its first reset. With ``n_workers == 1`` they live in an
     :class:`InfoCopyDummyVecEnv` in this process; with more, in a
     :class:`gcpo.rl.workers.WorkerVecEnv` (blocks of consecutive envs, one per worker), which

@@ -186,7 +186,7 @@ def _step(envs: list, held: list[bool], actions: np.ndarray) -> tuple:
 
 # ---------------------------------------------------------------------------- the vec env
 class WorkerVecEnv(VecEnv):
-    """``n_envs`` training envs (``Monitor(PolicyObservation(VelocityVectorControlEnv(**env_kwargs)))``,
+    """``n_envs`` training envs (``Monitor(PolicyObservation(make_goal_env(env_kwargs)))``,
     as :func:`gcpo.rl.policies.make_vec_env` builds them) stepped by ``n_workers`` processes, this
     one included (:func:`blocks` gives each its envs).
 

@@ -12,16 +12,54 @@ observation.
 | ``reach`` | :class:`gcpo.tasks.reach.ReachGoalEnv` (panda-gym's ``PandaReach-v3`` on PyBullet, ``distance_threshold`` 0.01) | pass the goal's waypoint, then reach the goal | proportional controller (via the waypoint under NMR) |
 | ``pointmaze`` | :class:`gcpo.tasks.pointmaze.PointMazeGoalEnv` (Gymnasium-Robotics' ``PointMaze_Large_Diverse_G-v3`` on MuJoCo, 45 goal cells) | reach the goal, move away, come back | shortest path over the maze cells plus a PD controller |
 
+Every part of the library that builds an env from keyword arguments (the training vec envs, their
+worker processes) goes through :func:`make_goal_env`: the kwargs of the F-16 task have no
+``task`` key, those of another task name it (``{"task": "reach", "reward_type": "NMR"}``). A
+task env carries its policy encoding (``encode_observation``, ``n_policy_features``), which
+:class:`gcpo.envs.PolicyObservation` uses in place of the F-16's.
+
 The simulators are the optional extra ``tasks`` (``pip install -e .[tasks]``; the ``dev`` extra
 has it); importing a task module without it raises one line that says so.
 """
 
 from __future__ import annotations
 
+from typing import Any, Mapping
+
+import gymnasium as gym
+
 TASKS: tuple[str, ...] = ("vvc", "reach", "pointmaze")
 """the task names: ``vvc`` (the F-16, :mod:`gcpo.envs`) and the two of this package"""
 
-__all__ = ["TASKS", "missing_extra"]
+__all__ = ["TASKS", "make_goal_env", "missing_extra", "task_of"]
+
+
+def task_of(env_kwargs: Mapping[str, Any]) -> str:
+    """The task an env's kwargs name (``vvc`` when they name none)."""
+    task = env_kwargs.get("task", "vvc")
+    if task not in TASKS:
+        raise ValueError(f"task={task!r}; allowed: one of {list(TASKS)}")
+    return task
+
+
+def make_goal_env(env_kwargs: Mapping[str, Any]) -> gym.Env:
+    """The goal-conditioned env the kwargs describe: the F-16's
+    (:class:`gcpo.envs.VelocityVectorControlEnv`) without a ``task`` key, else that task's, built
+    with the other kwargs."""
+    kw = dict(env_kwargs)
+    task = task_of(kw)
+    kw.pop("task", None)
+    if task == "reach":
+        from gcpo.tasks.reach import ReachGoalEnv
+
+        return ReachGoalEnv(**kw)
+    if task == "pointmaze":
+        from gcpo.tasks.pointmaze import PointMazeGoalEnv
+
+        return PointMazeGoalEnv(**kw)
+    from gcpo.envs.vvc_env import VelocityVectorControlEnv
+
+    return VelocityVectorControlEnv(**kw)
 
 
 def missing_extra(package: str, error: ImportError) -> ImportError:

@@ -139,6 +139,8 @@ class PointMazeGoalEnv(TaskEnv):
 
     goal_dim = 2
     action_dim = 2
+    n_policy_features = N_FEATURES
+    encode_observation = staticmethod(encode_observation)
 
     def __init__(self, reward_type: str = "MR", max_episode_steps: int = 800, away_distance: float = 1.0) -> None:
         if reward_type not in REWARD_TYPES:

@@ -21,9 +21,12 @@ NMR.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
-import io
-from typing import Any, Mapping, Sequence
+import os
+import sys
+import weakref
+from typing import Any, Iterator, Mapping, Sequence
 
 import numpy as np
 from gymnasium import spaces
@@ -39,6 +42,32 @@ DEFAULT_WAYPOINT_OFFSET = (0.0, 0.0, 0.1)
 """the waypoint sits 0.1 m above its goal: the arm comes down onto the goal"""
 N_FEATURES = 12
 """length of :func:`encode_observation`'s features"""
+
+
+_OPEN: "weakref.WeakSet[ReachGoalEnv]" = weakref.WeakSet()
+
+
+@atexit.register
+def _close_open_envs() -> None:
+    """Disconnect the PyBullet clients still open at exit, while the pybullet module is whole
+    (its client's ``__del__`` fails with a TypeError once the interpreter has torn it down)."""
+    for env in list(_OPEN):
+        env.close()
+
+
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Send file descriptor 1 to /dev/null: PyBullet prints its build banner and its connection
+    arguments from C, past ``sys.stdout``."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def waypoint(goal: np.ndarray, offset: Sequence[float] = DEFAULT_WAYPOINT_OFFSET) -> np.ndarray:
@@ -78,6 +107,8 @@ class ReachGoalEnv(TaskEnv):
 
     goal_dim = 3
     action_dim = 3
+    n_policy_features = N_FEATURES
+    encode_observation = staticmethod(encode_observation)
 
     def __init__(
         self,
@@ -98,12 +129,14 @@ class ReachGoalEnv(TaskEnv):
         self.waypoint_offset = tuple(offset.tolist())
         self.waypoint_tolerance = check_real("waypoint_tolerance", waypoint_tolerance, lambda x: x > 0, "a number > 0")
         try:
-            with contextlib.redirect_stdout(io.StringIO()):  # pybullet prints its build banner
+            with _quiet_stdout():
                 from panda_gym.envs import PandaReachEnv
 
                 self._env = PandaReachEnv(control_type="ee", reward_type="sparse")
         except ImportError as e:
             raise missing_extra("panda-gym", e) from None
+        self._closed = False
+        _OPEN.add(self)
         self._env.task.distance_threshold = self.distance_threshold
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self.observation_space = spaces.Dict(
@@ -174,7 +207,10 @@ class ReachGoalEnv(TaskEnv):
         return out
 
     def close(self) -> None:
-        self._env.close()
+        if not self._closed:
+            self._closed = True
+            self._env.close()
+            _OPEN.discard(self)
 
     def _obs(self) -> dict[str, np.ndarray]:
         robot = self._env.robot.get_obs().astype(np.float32)
