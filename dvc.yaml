@@ -79,14 +79,7 @@ stages:
       - gcpo/pipeline/train.py
       - gcpo/pipeline/warmup.py
       - gcpo/quality.py
-      - gcpo/rl/__init__.py
-      - gcpo/rl/bc.py
-      - gcpo/rl/curriculum_callback.py
-      - gcpo/rl/evaluation.py
-      - gcpo/rl/kl_ppo.py
-      - gcpo/rl/policies.py
-      - gcpo/rl/warmup.py
-      - gcpo/rl/workers.py
+      - gcpo/rl
       - gcpo/stage_cli.py
       - gcpo/tasks
     params:               # not n_workers / chunk_size: speed only
@@ -143,14 +136,7 @@ stages:
       - gcpo/pipeline/common.py
       - gcpo/pipeline/models.py
       - gcpo/quality.py
-      - gcpo/rl/__init__.py
-      - gcpo/rl/bc.py
-      - gcpo/rl/curriculum_callback.py
-      - gcpo/rl/evaluation.py
-      - gcpo/rl/kl_ppo.py
-      - gcpo/rl/policies.py
-      - gcpo/rl/warmup.py
-      - gcpo/rl/workers.py
+      - gcpo/rl
       - gcpo/stage_cli.py
       - gcpo/tasks
     params:
@@ -190,14 +176,7 @@ stages:
       - gcpo/pipeline/models.py
       - gcpo/pipeline/warmup.py
       - gcpo/quality.py
-      - gcpo/rl/__init__.py
-      - gcpo/rl/bc.py
-      - gcpo/rl/curriculum_callback.py
-      - gcpo/rl/evaluation.py
-      - gcpo/rl/kl_ppo.py
-      - gcpo/rl/policies.py
-      - gcpo/rl/warmup.py
-      - gcpo/rl/workers.py
+      - gcpo/rl
       - gcpo/stage_cli.py
       - gcpo/tasks
     params:
@@ -245,14 +224,7 @@ stages:
         - gcpo/pipeline/models.py
         - gcpo/pipeline/train.py
         - gcpo/quality.py
-        - gcpo/rl/__init__.py
-        - gcpo/rl/bc.py
-        - gcpo/rl/curriculum_callback.py
-        - gcpo/rl/evaluation.py
-        - gcpo/rl/kl_ppo.py
-        - gcpo/rl/policies.py
-        - gcpo/rl/warmup.py
-        - gcpo/rl/workers.py
+        - gcpo/rl
         - gcpo/stage_cli.py
         - gcpo/tasks
       params:
@@ -304,14 +276,7 @@ stages:
       - gcpo/pipeline/models.py
       - gcpo/pipeline/train.py
       - gcpo/quality.py
-      - gcpo/rl/__init__.py
-      - gcpo/rl/bc.py
-      - gcpo/rl/curriculum_callback.py
-      - gcpo/rl/evaluation.py
-      - gcpo/rl/kl_ppo.py
-      - gcpo/rl/policies.py
-      - gcpo/rl/warmup.py
-      - gcpo/rl/workers.py
+      - gcpo/rl
       - gcpo/stage_cli.py
       - gcpo/tasks
     params:
@@ -352,14 +317,7 @@ stages:
       - gcpo/pipeline/models.py
       - gcpo/pipeline/sac.py
       - gcpo/quality.py
-      - gcpo/rl/__init__.py
-      - gcpo/rl/bc.py
-      - gcpo/rl/curriculum_callback.py
-      - gcpo/rl/evaluation.py
-      - gcpo/rl/kl_ppo.py
-      - gcpo/rl/policies.py
-      - gcpo/rl/warmup.py
-      - gcpo/rl/workers.py
+      - gcpo/rl
       - gcpo/stage_cli.py
       - gcpo/tasks
     params:
@@ -400,14 +358,7 @@ stages:
         - gcpo/pipeline/common.py
         - gcpo/pipeline/evaluate.py
         - gcpo/quality.py
-        - gcpo/rl/__init__.py
-        - gcpo/rl/bc.py
-        - gcpo/rl/curriculum_callback.py
-        - gcpo/rl/evaluation.py
-        - gcpo/rl/kl_ppo.py
-        - gcpo/rl/policies.py
-        - gcpo/rl/warmup.py
-        - gcpo/rl/workers.py
+        - gcpo/rl
         - gcpo/stage_cli.py
         - gcpo/tasks
       params:             # not n_envs: speed only, the same results for any value

@@ -45,17 +45,19 @@ class GoalQueue:
     sequence does not depend on which env asks first. ``dealt`` counts the goals handed out.
     """
 
-    def __init__(self, *, curriculum: CurriculumLike, batch_size: int, first_batch: np.ndarray | None = None) -> None:
+    def __init__(self, *, curriculum: CurriculumLike, batch_size: int, first_batch: np.ndarray | None = None,
+                 goal_dim: int = 3) -> None:
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         self.curriculum = curriculum
         self.batch_size = int(batch_size)
-        self._goals = np.empty((0, 3)) if first_batch is None else np.asarray(first_batch, dtype=np.float64)
+        self.goal_dim = int(goal_dim)
+        self._goals = np.empty((0, self.goal_dim)) if first_batch is None else np.asarray(first_batch, dtype=np.float64)
         self._next = 0
         self.dealt = 0
 
     def _refill(self) -> None:
-        goals = np.asarray(self.curriculum.sample_goals(self.batch_size), dtype=np.float64).reshape(-1, 3)
+        goals = np.asarray(self.curriculum.sample_goals(self.batch_size), dtype=np.float64).reshape(-1, self.goal_dim)
         if len(goals) == 0:
             raise RuntimeError("curriculum.sample_goals returned no goals")
         self._goals = goals
@@ -69,6 +71,32 @@ class GoalQueue:
         self._next += 1
         self.dealt += 1
         return goal
+
+
+class _VVCGoals:
+    """The F-16's desired goal space as the callback uses it: ``sample`` and ``difficulty``."""
+
+    def __init__(self, space: Any) -> None:
+        self.space = space
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return self.space.sample(rng, n)
+
+    def difficulty(self, goals: np.ndarray) -> np.ndarray:
+        return goal_difficulty(goals, self.space)
+
+
+class _TaskGoals:
+    """A task env's desired goals (:mod:`gcpo.tasks`) as the callback uses them."""
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return self.env.sample_desired_goals(rng, n)
+
+    def difficulty(self, goals: np.ndarray) -> np.ndarray:
+        return self.env.goal_difficulty(goals)
 
 
 class CurriculumCallback(BaseCallback):
@@ -121,7 +149,8 @@ class CurriculumCallback(BaseCallback):
             raise ValueError(f"record must be 'achieved' or 'desired', got {record!r}")
         self.curriculum = curriculum
         self.env_kwargs = dict(env_kwargs)
-        self.goal_space = get_goal_space(self.env_kwargs.get("goal_space", "hard"))
+        self.goal_space = _VVCGoals(get_goal_space(self.env_kwargs.get("goal_space", "hard")))
+        self.goal_dim = 3
         self.eval_freq = int(eval_freq)
         self.n_eval_goals = int(n_eval_goals)
         self.rng = np.random.default_rng(seed)
@@ -148,29 +177,36 @@ class CurriculumCallback(BaseCallback):
         return True
 
     # ------------------------------------------------------------------ the round
-    def evaluate_and_update(self) -> dict[str, Any]:
-        """One curriculum round now (also callable by hand); returns its history entry."""
+    def _evaluate(self, goals: np.ndarray):
+        """Fly ``goals`` deterministically: (success under the env's reward, NMR success, MR
+        success, lengths, the goals to record)."""
         if self._evaluator is None:
             self._evaluator = GoalEvaluator(env_kwargs=self.env_kwargs, n_envs=self.n_eval_envs)
-        goals = self.goal_space.sample(self.rng, self.n_eval_goals)
         result = self._evaluator.evaluate(self.model, goals, deterministic=True)
         ok = result.success
         recorded = (result.final_achieved if self.record == "achieved" else result.goals)[ok]
-        self.curriculum.record_evaluation(np.asarray(recorded, dtype=np.float64).reshape(-1, 3))
+        return ok, result.success_nmr, result.success_mr, result.length, recorded
 
-        first = np.asarray(self.curriculum.sample_goals(self.goal_batch), dtype=np.float64).reshape(-1, 3)
+    def evaluate_and_update(self) -> dict[str, Any]:
+        """One curriculum round now (also callable by hand); returns its history entry."""
+        goals = self.goal_space.sample(self.rng, self.n_eval_goals)
+        ok, success_nmr, success_mr, length, recorded = self._evaluate(goals)
+        self.curriculum.record_evaluation(np.asarray(recorded, dtype=np.float64).reshape(-1, self.goal_dim))
+
+        first = np.asarray(self.curriculum.sample_goals(self.goal_batch), dtype=np.float64).reshape(-1, self.goal_dim)
         dealt = self.queue.dealt if self.queue is not None else 0
-        self.queue = GoalQueue(curriculum=self.curriculum, batch_size=self.goal_batch, first_batch=first)
+        self.queue = GoalQueue(curriculum=self.curriculum, batch_size=self.goal_batch, first_batch=first,
+                               goal_dim=self.goal_dim)
         set_goal_sources(self.training_env, self.queue)
 
         entry = {
             "timesteps": int(self.num_timesteps),
             "eval_success_rate": float(np.mean(ok)),
-            "eval_success_rate_nmr": float(np.mean(result.success_nmr)),
-            "eval_success_rate_mr": float(np.mean(result.success_mr)),
-            "eval_mean_length": float(np.mean(result.length[ok])) if ok.any() else None,
+            "eval_success_rate_nmr": float(np.mean(success_nmr)),
+            "eval_success_rate_mr": float(np.mean(success_mr)),
+            "eval_mean_length": float(np.mean(length[ok])) if ok.any() else None,
             "n_recorded": int(len(recorded)),
-            "behaviour_goal_difficulty": float(np.mean(goal_difficulty(first, self.goal_space))),
+            "behaviour_goal_difficulty": float(np.mean(self.goal_space.difficulty(first))),
             "behaviour_goals": first[: self.n_goal_samples].tolist(),
             "goals_dealt": int(dealt),
         }
@@ -186,3 +222,28 @@ class CurriculumCallback(BaseCallback):
                 f"recorded={entry['n_recorded']} difficulty={entry['behaviour_goal_difficulty']:.4f}"
             )
         return entry
+
+
+class TaskCurriculumCallback(CurriculumCallback):
+    """:class:`CurriculumCallback` on a task of :mod:`gcpo.tasks` (Reach, PointMaze): the
+    evaluation goals come from the task's desired distribution (``sample_desired_goals``), the
+    evaluation is :class:`gcpo.rl.task_evaluation.TaskEvaluator` (success under the env's own
+    reward, so the MR and NMR rates are that one rate), the difficulty the task's own
+    (``goal_difficulty``), and the goals have the task's dimension. ``n_eval_envs`` is unused."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        from gcpo.rl.task_evaluation import TaskEvaluator
+
+        self._task_evaluator = TaskEvaluator(env_kwargs=self.env_kwargs)
+        self.goal_space = _TaskGoals(self._task_evaluator.env)
+        self.goal_dim = self._task_evaluator.goal_dim
+
+    def _evaluate(self, goals: np.ndarray):
+        result = self._task_evaluator.evaluate(self.model, goals, deterministic=True)
+        ok = result.success
+        recorded = (result.final_achieved if self.record == "achieved" else result.goals)[ok]
+        return ok, ok, ok, result.length, recorded
+
+    def _on_training_end(self) -> None:
+        self._task_evaluator.close()

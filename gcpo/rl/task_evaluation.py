@@ -30,6 +30,8 @@ class TaskEvalResult:
     """(n,) int: steps flown"""
     final_distance: np.ndarray
     """(n,) distance from the last achieved goal to the goal"""
+    final_achieved: np.ndarray
+    """(n, goal_dim) the last achieved goal"""
 
     def summary(self) -> dict[str, Any]:
         ok = self.success
@@ -40,22 +42,29 @@ class TaskEvalResult:
         }
 
 
-def evaluate_task_goals(policy_or_model: BasePolicy | BaseAlgorithm | Any, goals: np.ndarray, *,
-                        env_kwargs: Mapping[str, Any], deterministic: bool = True, seed: int = 0) -> TaskEvalResult:
-    """Fly every goal once with ``policy_or_model`` (an SB3 policy or model on the task's policy
-    encoding, or a demonstrator: a callable on the raw observation with ``reset()``)."""
-    if task_of(env_kwargs) == "vvc":
-        raise ValueError("env_kwargs name no task of gcpo.tasks; allowed: 'reach' or 'pointmaze' "
-                         "(the F-16 is evaluated by gcpo.rl.evaluation.evaluate_policy_on_goals)")
-    env = make_goal_env(env_kwargs)
-    policy = policy_or_model.policy if isinstance(policy_or_model, BaseAlgorithm) else policy_or_model
-    encode = env.encode_observation
-    goals = np.asarray(goals, dtype=np.float64).reshape(-1, env.goal_dim)
-    n = len(goals)
-    success = np.zeros(n, dtype=bool)
-    length = np.zeros(n, dtype=np.int64)
-    final = np.zeros(n)
-    try:
+class TaskEvaluator:
+    """One evaluation env of a task, kept across calls (a curriculum evaluates often); see
+    :func:`evaluate_task_goals` for what :meth:`evaluate` does. Close it when done."""
+
+    def __init__(self, *, env_kwargs: Mapping[str, Any]) -> None:
+        if task_of(env_kwargs) == "vvc":
+            raise ValueError("env_kwargs name no task of gcpo.tasks; allowed: 'reach' or 'pointmaze' "
+                             "(the F-16 is evaluated by gcpo.rl.evaluation.evaluate_policy_on_goals)")
+        self.env_kwargs = dict(env_kwargs)
+        self.env = make_goal_env(self.env_kwargs)
+        self.goal_dim = int(self.env.goal_dim)
+
+    def evaluate(self, policy_or_model: BasePolicy | BaseAlgorithm | Any, goals: np.ndarray, *,
+                 deterministic: bool = True, seed: int = 0) -> TaskEvalResult:
+        env = self.env
+        policy = policy_or_model.policy if isinstance(policy_or_model, BaseAlgorithm) else policy_or_model
+        encode = env.encode_observation
+        goals = np.asarray(goals, dtype=np.float64).reshape(-1, self.goal_dim)
+        n = len(goals)
+        success = np.zeros(n, dtype=bool)
+        length = np.zeros(n, dtype=np.int64)
+        final = np.zeros(n)
+        achieved = np.zeros((n, self.goal_dim))
         for i, goal in enumerate(goals):
             obs, info = env.reset(seed=int(seed) + i, options={"goal": goal})
             if not isinstance(policy, BasePolicy):
@@ -71,6 +80,21 @@ def evaluate_task_goals(policy_or_model: BasePolicy | BaseAlgorithm | Any, goals
                     break
             success[i] = bool(info["is_success"])
             final[i] = float(info["distance"])
+            achieved[i] = obs["achieved_goal"]
+        return TaskEvalResult(goals=goals, success=success, length=length, final_distance=final,
+                              final_achieved=achieved)
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def evaluate_task_goals(policy_or_model: BasePolicy | BaseAlgorithm | Any, goals: np.ndarray, *,
+                        env_kwargs: Mapping[str, Any], deterministic: bool = True, seed: int = 0) -> TaskEvalResult:
+    """Fly every goal once with ``policy_or_model`` (an SB3 policy or model on the task's policy
+    encoding, or a demonstrator: a callable on the raw observation with ``reset()``), goal ``i``
+    from ``reset(seed=seed + i)``."""
+    evaluator = TaskEvaluator(env_kwargs=env_kwargs)
+    try:
+        return evaluator.evaluate(policy_or_model, goals, deterministic=deterministic, seed=seed)
     finally:
-        env.close()
-    return TaskEvalResult(goals=goals, success=success, length=length, final_distance=final)
+        evaluator.close()

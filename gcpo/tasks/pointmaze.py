@@ -104,6 +104,23 @@ def shortest_path(start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[i
     return path[::-1]
 
 
+def cell_steps(start: tuple[int, int]) -> dict[tuple[int, int], int]:
+    """The number of moves from ``start`` to every free cell along the maze's corridors."""
+    steps = {start: 0}
+    queue = deque([start])
+    while queue:
+        c = queue.popleft()
+        for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+            n = (c[0] + di, c[1] + dj)
+            if _free(n) and n not in steps:
+                steps[n] = steps[c] + 1
+                queue.append(n)
+    return steps
+
+
+_FROM_START = cell_steps(START_CELL)
+
+
 def nmr_success(path: np.ndarray, goal: np.ndarray, away_distance: float, radius: float = SUCCESS_RADIUS) -> bool:
     """Whether the path's last row succeeds under NMR for ``goal``: an earlier row came within
     ``radius`` of the goal, a later earlier row was at least ``away_distance`` from it, and the
@@ -223,6 +240,20 @@ class PointMazeGoalEnv(TaskEnv):
         view, terminated, truncated = self._end_step(ag, success)
         info = {"is_success": bool(success), "distance": d, "phase": self._phase, PATH_KEY: view}
         return obs, (1.0 if success else 0.0), terminated, truncated, info
+
+    def sample_desired_goals(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` goals of the task's desired distribution ``(n, 2)``: a goal cell drawn uniformly,
+        its centre plus uniform noise of ±0.25 per axis (as the env's own goals)."""
+        cells = rng.integers(len(GOAL_CELLS), size=int(n))
+        centres = np.array([cell_xy(GOAL_CELLS[int(c)]) for c in cells]).reshape(-1, 2)
+        return centres + rng.uniform(-0.25, 0.25, size=(int(n), 2))
+
+    def goal_difficulty(self, goals: np.ndarray) -> np.ndarray:
+        """Moves from the start cell to each goal's cell along the corridors, over the farthest
+        cell's, in [0, 1] (a goal outside the free cells counts as the farthest)."""
+        far = max(_FROM_START.values())
+        goals = np.asarray(goals, dtype=np.float64).reshape(-1, 2)
+        return np.array([_FROM_START.get(xy_cell(g), far) / far for g in goals])
 
     def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray | float:
         """The reward of ``achieved_goal`` for ``desired_goal`` (batches along the first axis, with

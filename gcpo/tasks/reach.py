@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import ctypes
 import os
 import sys
 import weakref
@@ -38,6 +39,8 @@ from gcpo.tasks.path import PATH_KEY, path_rows
 REWARD_TYPES: tuple[str, ...] = ("MR", "NMR")
 GOAL_LOW = np.array([-0.15, -0.15, 0.0])
 GOAL_HIGH = np.array([0.15, 0.15, 0.3])
+START_POSITION = np.array([0.0386, 0.0, 0.1975])
+"""where the end effector starts every episode (the arm's neutral pose), to 0.5 mm"""
 DEFAULT_WAYPOINT_OFFSET = (0.0, 0.0, 0.1)
 """the waypoint sits 0.1 m above its goal: the arm comes down onto the goal"""
 N_FEATURES = 12
@@ -56,18 +59,23 @@ def _close_open_envs() -> None:
 
 
 @contextlib.contextmanager
-def _quiet_stdout() -> Iterator[None]:
-    """Send file descriptor 1 to /dev/null: PyBullet prints its build banner and its connection
-    arguments from C, past ``sys.stdout``."""
+def _quiet_stdio() -> Iterator[None]:
+    """Send file descriptors 1 and 2 to /dev/null: PyBullet prints its build banner (to stderr) and
+    its connection arguments (to stdout) from C, past ``sys.stdout`` and ``sys.stderr``. An
+    exception raised inside still reaches the caller (Python prints it later, not here)."""
     sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
     try:
         with open(os.devnull, "wb") as null:
             os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
         yield
     finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+        ctypes.CDLL(None).fflush(None)  # what C buffered goes to /dev/null, not to the restored fds
+        for fd, dup in zip((1, 2), saved):
+            os.dup2(dup, fd)
+            os.close(dup)
 
 
 def waypoint(goal: np.ndarray, offset: Sequence[float] = DEFAULT_WAYPOINT_OFFSET) -> np.ndarray:
@@ -129,7 +137,7 @@ class ReachGoalEnv(TaskEnv):
         self.waypoint_offset = tuple(offset.tolist())
         self.waypoint_tolerance = check_real("waypoint_tolerance", waypoint_tolerance, lambda x: x > 0, "a number > 0")
         try:
-            with _quiet_stdout():
+            with _quiet_stdio():
                 from panda_gym.envs import PandaReachEnv
 
                 self._env = PandaReachEnv(control_type="ee", reward_type="sparse")
@@ -205,6 +213,17 @@ class ReachGoalEnv(TaskEnv):
             out[i] = 0.0 if nmr_success(rows, g[i], self.distance_threshold, self.waypoint_offset,
                                         self.waypoint_tolerance) else -1.0
         return out
+
+    def sample_desired_goals(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` goals of the task's desired distribution (uniform over the goal box) ``(n, 3)``."""
+        return rng.uniform(self.goal_low, self.goal_high, size=(int(n), 3))
+
+    def goal_difficulty(self, goals: np.ndarray) -> np.ndarray:
+        """Distance of each goal from the start position over the farthest corner's, in [0, 1]."""
+        goals = np.asarray(goals, dtype=np.float64).reshape(-1, 3)
+        corners = np.array(np.meshgrid(*zip(self.goal_low, self.goal_high))).reshape(3, -1).T
+        far = np.linalg.norm(corners - START_POSITION, axis=1).max()
+        return np.linalg.norm(goals - START_POSITION, axis=1) / far
 
     def close(self) -> None:
         if not self._closed:

@@ -14,6 +14,8 @@ from imitation.data import types  # noqa: E402
 
 from gcpo.envs import PolicyObservation  # noqa: E402
 from gcpo.rl.bc import make_bc_policy, train_bc  # noqa: E402
+from gcpo.curriculum import Curriculum, make_sampler  # noqa: E402
+from gcpo.rl.curriculum_callback import TaskCurriculumCallback  # noqa: E402
 from gcpo.rl.kl_ppo import KLRegularizedPPO  # noqa: E402
 from gcpo.rl.policies import make_policy_kwargs, make_vec_env, vvc_envs  # noqa: E402
 from gcpo.rl.task_evaluation import evaluate_task_goals  # noqa: E402
@@ -95,3 +97,37 @@ def test_bc_then_kl_ppo_on_the_task(task):
     summary = evaluate_task_goals(model, goals, env_kwargs=kw).summary()
     assert summary["n_goals"] == 20 and 0.0 <= summary["success_pct"] <= 100.0
     venv.close()
+
+
+@pytest.mark.slow
+def test_gcpo_self_curriculum_on_pointmaze():
+    """KL-PPO with MEGA behavioural goals on the maze: each round evaluates on the task's desired
+    goals, records the achieved goals of its successes, and deals 2-D goals to the training envs."""
+    th.set_num_threads(1)
+    kw = {"task": "pointmaze", "reward_type": "MR", "max_episode_steps": 300}
+    env = make_goal_env(kw)
+    transitions = _demonstrations(env, MazeDemonstrator(env), 30)
+    space = PolicyObservation(env).observation_space
+    bc, _ = train_bc(transitions=transitions, val_transitions=None, observation_space=space,
+                     action_space=env.action_space, rng=np.random.default_rng(0), batch_size=512,
+                     epochs=15, ent_weight=0.01, l2_weight=0.0, lr=1e-3, seed=0)
+    venv = make_vec_env(env_kwargs=kw, n_envs=4, seed=0)
+    model = KLRegularizedPPO("MlpPolicy", venv, kl_coef=0.01, n_steps=256, batch_size=512, seed=0,
+                             policy_kwargs=make_policy_kwargs(log_std_init=-1.6), device="cpu")
+    model.load_pretrained(bc, log_std=-1.6)
+    sampler = make_sampler("mega", low=env.goal_low, high=env.goal_high, rng=np.random.default_rng(0),
+                           n_components=2, min_goals=2, n_candidates=20, reg_covar=1e-3)
+    cb = TaskCurriculumCallback(curriculum=Curriculum(sampler=sampler, kappa=0.9), env_kwargs=kw,
+                                eval_freq=1024, n_eval_goals=12, seed=0, goal_batch=64)
+    model.learn(3072, callback=cb)
+    assert len(cb.history) == 3
+    first = cb.history[0]
+    assert 0.0 < first["eval_success_rate"] <= 1.0 and first["n_recorded"] == round(12 * first["eval_success_rate"])
+    assert first["eval_success_rate_mr"] == first["eval_success_rate_nmr"] == first["eval_success_rate"]
+    goals = np.array(cb.history[-1]["behaviour_goals"])
+    assert goals.shape[1] == 2 and np.all(goals >= env.goal_low - 1e-9) and np.all(goals <= env.goal_high + 1e-9)
+    assert 0.0 <= cb.history[-1]["behaviour_goal_difficulty"] <= 1.0
+    # the training envs' resets took their goals from the curriculum's queue
+    assert cb.queue.dealt > 0 and sum(h["goals_dealt"] for h in cb.history) > 0
+    venv.close()
+    env.close()
