@@ -56,7 +56,7 @@ import os
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -115,6 +115,9 @@ _DTYPES: dict[str, str] = {
     "tried_reason": "|i1",
 }
 _WIDTH = {"goal": 3, "obs_observation": 8, "obs_achieved_goal": 3, "obs_desired_goal": 3, "actions": 4, "tried_goal": 3}
+"""the F-16's widths: those of a set given 1-D or empty arrays; a set of another task
+(:mod:`gcpo.tasks`) keeps the widths of its 2-D arrays"""
+_GOAL_ARRAYS = ("goal", "obs_achieved_goal", "obs_desired_goal", "tried_goal")
 
 
 # ---------------------------------------------------------------------------- npz files
@@ -196,7 +199,7 @@ class DemoSet:
     def __post_init__(self) -> None:
         for name in ARRAY_NAMES:
             a = np.asarray(getattr(self, name))
-            if name in _WIDTH:
+            if name in _WIDTH and not (a.ndim == 2 and a.shape[1] >= 1):
                 a = a.reshape(-1, _WIDTH[name])
             a = np.ascontiguousarray(a.astype(_DTYPES[name], copy=False))
             if a is getattr(self, name):
@@ -204,6 +207,9 @@ class DemoSet:
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         object.__setattr__(self, "meta", dict(self.meta))
+        widths = {name: getattr(self, name).shape[1] for name in _GOAL_ARRAYS}
+        if len(set(widths.values())) != 1:
+            raise ValueError(f"the goal arrays differ in width: {widths}; allowed: one goal width")
         n = self.goal.shape[0]
         for name in ("length", "success", "source", "iteration"):
             if getattr(self, name).shape != (n,):
@@ -262,7 +268,8 @@ class DemoSet:
         for e, _ in wins:
             if not e.has_trajectory or e.length < 1:
                 raise ValueError(f"successful episode {e.index} (goal {e.goal.tolist()}) has no stored trajectory")
-        return cls(**_demo_arrays([e for e, _ in wins], [SOURCE_CODE[source]] * len(wins), [k for _, k in wins]),
+        like = next((e for e in episodes if e.has_trajectory), None)
+        return cls(**_demo_arrays([e for e, _ in wins], [SOURCE_CODE[source]] * len(wins), [k for _, k in wins], like),
                    **pack_tried(episodes), meta=meta or {})  # fmt: skip
 
     # ------------------------------------------------------------------ access
@@ -412,16 +419,21 @@ class DemoSet:
         return DemoSet(**self.arrays(), meta={**self.meta, **info})
 
     # ------------------------------------------------------------------ learning views
-    def to_trajectories(self, frame_stack: int = 1) -> list:
+    def to_trajectories(self, frame_stack: int = 1, encode: Callable[[Mapping[str, np.ndarray]], np.ndarray] | None = None) -> list:
         """imitation trajectories: ``obs`` = :func:`encode_observation` ``(T+1, 19)`` (with
         ``frame_stack`` k > 1: of each step's last k states, stacked as the env stacks them,
-        :func:`gcpo.envs.encoding.stack_states`, ``(T+1, 19 + 11 (k - 1))``), ``acts (T, 4)``."""
+        :func:`gcpo.envs.encoding.stack_states`, ``(T+1, 19 + 11 (k - 1))``), ``acts (T, 4)``.
+        A set of another task passes its env's ``encode``
+        (:attr:`gcpo.tasks.reach.ReachGoalEnv.encode_observation`, ...; ``frame_stack`` 1)."""
         from imitation.data.types import Trajectory
 
         from gcpo.envs.encoding import encode_observation, stack_states
 
+        if encode is not None and frame_stack != 1:
+            raise ValueError(f"frame_stack={frame_stack} with a task's own encoding; allowed: 1")
         if frame_stack == 1:
-            feats = encode_observation({"observation": self.obs_observation, "desired_goal": self.obs_desired_goal})
+            enc = encode_observation if encode is None else encode
+            feats = enc({"observation": self.obs_observation, "desired_goal": self.obs_desired_goal})
             return [
                 Trajectory(obs=feats[self.obs_slice(i)], acts=np.array(self.acts(i)), infos=None, terminal=True)
                 for i in range(self.n_trajectories)
@@ -434,11 +446,12 @@ class DemoSet:
             out.append(Trajectory(obs=feats, acts=np.array(self.acts(i)), infos=None, terminal=True))
         return out
 
-    def to_transitions(self, frame_stack: int = 1):
-        """All trajectories flattened into imitation ``Transitions`` (for BC)."""
+    def to_transitions(self, frame_stack: int = 1, encode: Callable[[Mapping[str, np.ndarray]], np.ndarray] | None = None):
+        """All trajectories flattened into imitation ``Transitions`` (for BC); ``encode`` as in
+        :meth:`to_trajectories`."""
         from imitation.data.rollout import flatten_trajectories
 
-        return flatten_trajectories(self.to_trajectories(frame_stack))
+        return flatten_trajectories(self.to_trajectories(frame_stack, encode))
 
     # ------------------------------------------------------------------ statistics
     def smoothness(self, fs: float = 10.0) -> np.ndarray:
@@ -536,7 +549,8 @@ def _read_meta(meta_path: Path) -> dict[str, Any]:
 
 
 def _read_arrays(npz_path: Path) -> dict[str, np.ndarray]:
-    """The arrays of ``demos.npz``, checked for presence, dtype and number of dimensions/width."""
+    """The arrays of ``demos.npz``, checked for presence, dtype and number of dimensions (the
+    widths are the task's; :class:`DemoSet` checks that they agree)."""
     if not zipfile.is_zipfile(npz_path):  # reads only the end of the file
         raise InputError(f"{npz_path} is truncated or not an .npz archive (no zip directory at its end)")
     try:
@@ -550,9 +564,9 @@ def _read_arrays(npz_path: Path) -> dict[str, np.ndarray]:
         a = arrays[n]
         if a.dtype.str != _DTYPES[n]:
             raise InputError(f"{npz_path}: {n} has dtype {a.dtype.str}, expected {_DTYPES[n]}")
-        want = (None, _WIDTH[n]) if n in _WIDTH else (None,)
-        if a.ndim != len(want) or (len(want) == 2 and a.shape[1] != want[1]):
-            shape = "(rows, %d)" % want[1] if len(want) == 2 else "(rows,)"
+        want = 2 if n in _WIDTH else 1
+        if a.ndim != want or (want == 2 and a.shape[1] < 1):
+            shape = "(rows, width)" if want == 2 else "(rows,)"
             raise InputError(f"{npz_path}: {n} has shape {a.shape}, expected {shape}")
     return arrays
 
@@ -566,19 +580,23 @@ def _act_slice(offsets: np.ndarray, i: int) -> slice:
     return slice(int(offsets[i]) - i, int(offsets[i + 1]) - i - 1)
 
 
-def pack_trajectories(episodes: Sequence[Episode]) -> dict[str, np.ndarray]:
+def pack_trajectories(episodes: Sequence[Episode], like: Episode | None = None) -> dict[str, np.ndarray]:
     """The trajectory arrays (``goal``, ``length``, ``offsets``, ``obs_*``, ``actions``) of
-    episodes that each hold their trajectory (:attr:`Episode.has_trajectory`), in order."""
+    episodes that each hold their trajectory (:attr:`Episode.has_trajectory`), in order. With no
+    episodes the arrays are empty, as wide as ``like``'s (default: the F-16's widths)."""
     n = len(episodes)
     lengths = np.array([e.length for e in episodes], np.int64)
     offsets = np.zeros(n + 1, np.int64)
     np.cumsum(lengths + 1, out=offsets[1:])
 
     def cat(name: str, width: int) -> np.ndarray:
-        return np.concatenate([getattr(e, name) for e in episodes]) if n else np.zeros((0, width), np.float32)
+        if n:
+            return np.concatenate([getattr(e, name) for e in episodes])
+        return np.zeros((0, width if like is None else np.shape(getattr(like, name))[1]), np.float32)
 
+    goal_width = 3 if like is None else len(like.goal)
     return {
-        "goal": np.array([e.goal for e in episodes], np.float64).reshape(n, 3),
+        "goal": np.array([e.goal for e in episodes], np.float64).reshape(n, -1) if n else np.zeros((0, goal_width)),
         "length": lengths,
         "offsets": offsets,
         "obs_observation": cat("observation", 8),
@@ -604,7 +622,7 @@ def pack_tried(episodes: Sequence[Episode]) -> dict[str, np.ndarray]:
     """The tried record (``tried_goal``, ``tried_success``, ``tried_length``, ``tried_reason``)
     of episodes: one row each, in order."""
     return {
-        "tried_goal": np.array([e.goal for e in episodes]).reshape(-1, 3),
+        "tried_goal": np.array([e.goal for e in episodes]).reshape(len(episodes), -1) if episodes else np.zeros((0, 3)),
         "tried_success": np.array([e.success for e in episodes], bool),
         "tried_length": np.array([e.length for e in episodes], np.int64),
         "tried_reason": np.array([REASON_CODE[e.reason] for e in episodes], np.int8),
@@ -648,11 +666,12 @@ def unpack_episodes(arrays: Mapping[str, np.ndarray]) -> list[Episode]:
     return out
 
 
-def _demo_arrays(episodes: Sequence[Episode], source: Sequence[int], iteration: Sequence[int]) -> dict[str, np.ndarray]:
+def _demo_arrays(episodes: Sequence[Episode], source: Sequence[int], iteration: Sequence[int],
+                 like: Episode | None = None) -> dict[str, np.ndarray]:
     """The trajectory arrays of a set's demonstrations with their ``success``, ``source`` and ``iteration``."""
     n = len(episodes)
     return {
-        **pack_trajectories(episodes),
+        **pack_trajectories(episodes, like),
         "success": np.ones(n, bool),
         "source": np.asarray(source, np.int8).reshape(n),
         "iteration": np.asarray(iteration, np.int64).reshape(n),

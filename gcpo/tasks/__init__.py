@@ -31,7 +31,7 @@ import gymnasium as gym
 TASKS: tuple[str, ...] = ("vvc", "reach", "pointmaze")
 """the task names: ``vvc`` (the F-16, :mod:`gcpo.envs`) and the two of this package"""
 
-__all__ = ["TASKS", "make_goal_env", "missing_extra", "task_of"]
+__all__ = ["TASKS", "make_demonstrator", "make_goal_env", "missing_extra", "task_of"]
 
 
 def task_of(env_kwargs: Mapping[str, Any]) -> str:
@@ -68,3 +68,19 @@ def missing_extra(package: str, error: ImportError) -> ImportError:
         f"the {package!r} package is not installed ({error}); the reach and pointmaze tasks need the "
         f"'tasks' extra: pip install -e '.[tasks]'"
     )
+
+
+def make_demonstrator(env: gym.Env) -> Any:
+    """The demonstrator of a task env (:class:`gcpo.tasks.reach.ReachDemonstrator`,
+    :class:`gcpo.tasks.pointmaze.MazeDemonstrator`): a callable on the raw observation, with a
+    ``reset()`` for every episode, that succeeds under the env's reward."""
+    from gcpo.tasks.pointmaze import MazeDemonstrator, PointMazeGoalEnv
+    from gcpo.tasks.reach import ReachDemonstrator, ReachGoalEnv
+
+    inner = env.unwrapped
+    if isinstance(inner, ReachGoalEnv):
+        return ReachDemonstrator(inner)
+    if isinstance(inner, PointMazeGoalEnv):
+        return MazeDemonstrator(inner)
+    raise TypeError(f"{type(inner).__name__} is no env of gcpo.tasks; allowed: ReachGoalEnv, PointMazeGoalEnv "
+                    "(the F-16's demonstrators are gcpo.demos.pid's)")

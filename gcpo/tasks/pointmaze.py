@@ -321,7 +321,7 @@ class MazeDemonstrator:
                 self._stage = 2
         target_point = self._away_point(goal) if self._stage == 1 else goal
         here, there = xy_cell(pos), xy_cell(target_point)
-        if not _free(here):  # pushed into a wall's cell by the noise: aim straight
+        if not (_free(here) and _free(there)):  # a point in a wall's cell (the goal noise, a curriculum's goal): aim straight
             target = target_point
         elif here == there:
             target = target_point
