@@ -11,6 +11,11 @@ HER needs the goal-free part of the observation apart from the goals, so the pol
 (indices 0-10, no goal terms; of each stacked state with the env's ``frame_stack``,
 :func:`gcpo.envs.goal_free_features`) and the goals scaled to O(1); ``compute_reward`` undoes the
 scaling and calls the env's Markovian reward.
+
+On the tasks of :mod:`gcpo.tasks` (env kwargs with a ``task`` key) the same baseline runs on the
+task env's own view (``her_observation``: its goal-free state features and scaled goals) and
+keeps the reward the kwargs name: under NMR, HER relabels with the task's path-judged
+``compute_reward`` (the step infos carry the path), the paper's Table 7 setting.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 from gcpo.curriculum import GoalBuffer, MegaSampler
 from gcpo.envs import N_STATE_FEATURES, VelocityVectorControlEnv, goal_free_features
 from gcpo.envs.encoding import STATE_DIM
+from gcpo.tasks import make_goal_env, task_of
 
 GOAL_CENTER = np.array([200.0, 0.0, 0.0])
 """centre of the goal scaling (v [m/s], mu [deg], chi [deg])"""
@@ -55,21 +61,37 @@ def normalize_goal_obs(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 
 class GoalDictNormalizer(gym.ObservationWrapper):
-    """Goal-free state features plus scaled goals, with a matching ``compute_reward``."""
+    """Goal-free state features plus scaled goals, with a matching ``compute_reward`` (a task
+    env's own ``her_observation`` and goal scaling where it has them)."""
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
         box = lambda n: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)  # noqa: E731
+        inner = env.unwrapped
+        self._task_view = getattr(inner, "her_observation", None)
+        if self._task_view is not None:
+            probe = self._task_view({k: np.zeros(sp.shape) for k, sp in env.observation_space.spaces.items()})
+            self.observation_space = spaces.Dict({k: box(v.shape[-1]) for k, v in probe.items()})
+            self._center, self._scale = inner.her_goal_center, inner.her_goal_scale
+            return
         k = env.observation_space["observation"].shape[0] // STATE_DIM  # stacked states
         self.observation_space = spaces.Dict(
             {"observation": box(N_STATE_FEATURES * k), "achieved_goal": box(3), "desired_goal": box(3)}
         )
 
     def observation(self, observation):
+        if self._task_view is not None:
+            return self._task_view(observation)
         return normalize_goal_obs(observation)
 
+    def unscale(self, u: np.ndarray) -> np.ndarray:
+        """A scaled goal in the env's units."""
+        if self._task_view is not None:
+            return np.asarray(u, dtype=np.float64) * self._scale + self._center
+        return unscale_goal(u)
+
     def compute_reward(self, achieved_goal, desired_goal, info):
-        return self.env.unwrapped.compute_reward(unscale_goal(achieved_goal), unscale_goal(desired_goal), info)
+        return self.env.unwrapped.compute_reward(self.unscale(achieved_goal), self.unscale(desired_goal), info)
 
 
 class MegaGoalCallback(BaseCallback):
@@ -87,8 +109,10 @@ class MegaGoalCallback(BaseCallback):
         n_candidates: int = 20,
         min_goals: int = 100,
         reg_covar: float = 1e-3,
+        unscale: Any = unscale_goal,
     ) -> None:
         super().__init__(verbose=0)
+        self.unscale = unscale
         self.rng = rng
         self.refit_every = refit_every
         self.n_fit = n_fit
@@ -116,8 +140,8 @@ class MegaGoalCallback(BaseCallback):
             return
         idx = self.rng.integers(0, n, size=min(self.n_fit, n))
         ag = rb.next_observations["achieved_goal"][idx, 0]
-        buf = GoalBuffer()
-        buf.add(np.clip(unscale_goal(ag), self.sampler.low, self.sampler.high))
+        buf = GoalBuffer(goal_dim=len(self.sampler.low))
+        buf.add(np.clip(self.unscale(ag), self.sampler.low, self.sampler.high))
         self.sampler.update(buf)
         self._queue.clear()
         self.n_refits += 1
@@ -130,12 +154,13 @@ class MegaGoalCallback(BaseCallback):
 
 
 def make_sac_env(env_kwargs: dict[str, Any], n_envs: int, seed: int) -> DummyVecEnv:
-    """Markovian-reward envs for HER (the reward type is forced to MR)."""
-    kw = dict(env_kwargs, reward_type="MR")
+    """Markovian-reward envs for HER (the F-16's reward type is forced to MR; a task of
+    :mod:`gcpo.tasks` keeps the reward its kwargs name)."""
+    kw = dict(env_kwargs) if task_of(env_kwargs) != "vvc" else dict(env_kwargs, reward_type="MR")
 
     def make(i: int):
         def _f():
-            env = GoalDictNormalizer(Monitor(VelocityVectorControlEnv(**kw)))
+            env = GoalDictNormalizer(Monitor(make_goal_env(kw)))
             env.reset(seed=seed + i)
             return env
 
@@ -173,8 +198,15 @@ def train_sac_her_mega(
     torch.set_num_threads(1)
     venv = make_sac_env(env_kwargs, n_envs, seed)
     # HER samples only from finished episodes: wait for at least one full episode per env
-    learning_starts = max(learning_starts, n_envs * (int(env_kwargs.get("max_episode_steps", 400)) + 1))
-    space = VelocityVectorControlEnv(**dict(env_kwargs, reward_type="MR"), simulator=_NoSim()).goal_space
+    learning_starts = max(learning_starts, n_envs * (int(venv.envs[0].unwrapped.max_episode_steps) + 1))
+    if task_of(env_kwargs) == "vvc":
+        space = VelocityVectorControlEnv(**dict(env_kwargs, reward_type="MR"), simulator=_NoSim()).goal_space
+        low, high = space.low_array, space.high_array
+    else:
+        low, high = venv.envs[0].unwrapped.goal_low, venv.envs[0].unwrapped.goal_high
+    her_kwargs: dict[str, Any] = {"n_sampled_goal": n_sampled_goal, "goal_selection_strategy": "future"}
+    if task_of(env_kwargs) != "vvc" and venv.envs[0].unwrapped.reward_type == "NMR":
+        her_kwargs["copy_info_dict"] = True  # the task's NMR compute_reward reads the path in the infos
     model = SAC(
         policy="MultiInputPolicy",
         env=venv,
@@ -186,15 +218,14 @@ def train_sac_her_mega(
         train_freq=train_freq,
         gradient_steps=gradient_steps,
         replay_buffer_class=HerReplayBuffer,
-        replay_buffer_kwargs={"n_sampled_goal": n_sampled_goal, "goal_selection_strategy": "future"},
+        replay_buffer_kwargs=her_kwargs,
         policy_kwargs={"net_arch": [128, 128], "activation_fn": torch.nn.Tanh},
         seed=seed,
         verbose=0,
         device="cpu",
     )
-    mega_cb = MegaGoalCallback(
-        low=space.low_array, high=space.high_array, rng=np.random.default_rng(seed), **(mega or {})
-    )
+    mega_cb = MegaGoalCallback(low=low, high=high, rng=np.random.default_rng(seed), unscale=venv.envs[0].unscale,
+                               **(mega or {}))
     cbs: list[BaseCallback] = [mega_cb] + ([callback] if callback is not None else [])
     model.learn(total_timesteps=total_steps, callback=cbs, progress_bar=False)
     model.mega_callback = mega_cb  # type: ignore[attr-defined]
@@ -202,13 +233,19 @@ def train_sac_her_mega(
 
 
 class SACHERPolicy:
-    """Act with a trained SAC on raw (batched) env observations, deterministically."""
+    """Act with a trained SAC on raw (batched) env observations, deterministically (``view``: the
+    observation as SAC sees it; default the F-16's, :func:`normalize_goal_obs`; a task env's
+    ``her_observation`` for a task)."""
 
-    def __init__(self, model: SAC) -> None:
+    def __init__(self, model: SAC, view: Any = normalize_goal_obs) -> None:
         self.model = model
+        self.view = view
+
+    def reset(self) -> None:
+        """Nothing to reset (the evaluators call it per episode)."""
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        act, _ = self.model.predict(normalize_goal_obs(obs), deterministic=True)
+        act, _ = self.model.predict(self.view(obs), deterministic=True)
         return act
 
 

@@ -4,7 +4,7 @@ step's argument checks and the episode's path."""
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import gymnasium as gym
 import numpy as np
@@ -53,6 +53,22 @@ class TaskEnv(gym.Env):
     def set_goal_source(self, source: GoalSource | None) -> None:
         """Where the next resets take their goals from (``None``: the task's own draw)."""
         self._goal_source = source
+
+    her_goal_center: np.ndarray
+    her_goal_scale: np.ndarray
+
+    def her_state_features(self, s: np.ndarray) -> np.ndarray:  # pragma: no cover - each task has its own
+        raise NotImplementedError
+
+    def her_observation(self, obs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The (batched) observation as SAC + HER sees it: the goal-free state features
+        (:meth:`her_state_features`) and the goals scaled by ``her_goal_center``/``her_goal_scale``."""
+        c, k = self.her_goal_center, self.her_goal_scale
+        return {
+            "observation": self.her_state_features(np.asarray(obs["observation"], dtype=np.float64)).astype(np.float32),
+            "achieved_goal": ((np.asarray(obs["achieved_goal"], dtype=np.float64) - c) / k).astype(np.float32),
+            "desired_goal": ((np.asarray(obs["desired_goal"], dtype=np.float64) - c) / k).astype(np.float32),
+        }
 
     def _inner_seed(self, seed: int | None) -> int | None:
         """The seed for the wrapped simulator's reset: ``seed`` when given; at the first reset

@@ -241,6 +241,13 @@ class PointMazeGoalEnv(TaskEnv):
         info = {"is_success": bool(success), "distance": d, "phase": self._phase, PATH_KEY: view}
         return obs, (1.0 if success else 0.0), terminated, truncated, info
 
+    her_goal_center = np.zeros(2)
+    her_goal_scale = np.full(2, 5.0)
+
+    def her_state_features(self, s: np.ndarray) -> np.ndarray:
+        """The goal-free part of the policy's features, for SAC + HER (:meth:`her_observation`)."""
+        return s[..., :4] / 5.0
+
     def sample_desired_goals(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """``n`` goals of the task's desired distribution ``(n, 2)``: a goal cell drawn uniformly,
         its centre plus uniform noise of ±0.25 per axis (as the env's own goals)."""

@@ -214,6 +214,13 @@ class ReachGoalEnv(TaskEnv):
                                         self.waypoint_tolerance) else -1.0
         return out
 
+    her_goal_center = np.zeros(3)
+    her_goal_scale = np.full(3, 0.3)
+
+    def her_state_features(self, s: np.ndarray) -> np.ndarray:
+        """The goal-free part of the policy's features, for SAC + HER (:meth:`her_observation`)."""
+        return np.concatenate([s[..., :3] / 0.3, s[..., 3:6]], axis=-1)
+
     def sample_desired_goals(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """``n`` goals of the task's desired distribution (uniform over the goal box) ``(n, 3)``."""
         return rng.uniform(self.goal_low, self.goal_high, size=(int(n), 3))
