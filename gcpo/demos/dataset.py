@@ -120,6 +120,16 @@ _WIDTH = {"goal": 3, "obs_observation": 8, "obs_achieved_goal": 3, "obs_desired_
 _GOAL_ARRAYS = ("goal", "obs_achieved_goal", "obs_desired_goal", "tried_goal")
 
 
+def _layout(observation: int, goal: int, action: int) -> dict[str, int]:
+    return {"obs_observation": observation, "actions": action, **{n: goal for n in _GOAL_ARRAYS}}
+
+
+_LAYOUTS: dict[str, dict[str, int]] = {
+    "vvc": dict(_WIDTH), "reach": _layout(6, 3, 3), "pointmaze": _layout(4, 2, 2),
+}
+"""the widths a stored set may have: the F-16's and those of the tasks of :mod:`gcpo.tasks`"""
+
+
 # ---------------------------------------------------------------------------- npz files
 def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray], *, atomic: bool = False) -> None:
     """Write ``arrays`` as an uncompressed ``.npz`` with fixed timestamps (same input, same bytes).
@@ -568,6 +578,11 @@ def _read_arrays(npz_path: Path) -> dict[str, np.ndarray]:
         if a.ndim != want or (want == 2 and a.shape[1] < 1):
             shape = "(rows, width)" if want == 2 else "(rows,)"
             raise InputError(f"{npz_path}: {n} has shape {a.shape}, expected {shape}")
+    widths = {n: arrays[n].shape[1] for n in _WIDTH}
+    if widths not in _LAYOUTS.values():  # name the first array off the closest known layout
+        task, best = max(_LAYOUTS.items(), key=lambda kv: sum(widths[n] == w for n, w in kv[1].items()))
+        n = next(n for n in _WIDTH if widths[n] != best[n])
+        raise InputError(f"{npz_path}: {n} has shape {arrays[n].shape}, expected (rows, {best[n]}) (a {task} set)")
     return arrays
 
 
