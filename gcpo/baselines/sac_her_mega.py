@@ -67,12 +67,11 @@ class GoalDictNormalizer(gym.ObservationWrapper):
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
         box = lambda n: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)  # noqa: E731
-        inner = env.unwrapped
-        self._task_view = getattr(inner, "her_observation", None)
+        self._task_view = getattr(env.unwrapped, "her_observation", None)
         if self._task_view is not None:
             probe = self._task_view({k: np.zeros(sp.shape) for k, sp in env.observation_space.spaces.items()})
             self.observation_space = spaces.Dict({k: box(v.shape[-1]) for k, v in probe.items()})
-            self._center, self._scale = inner.her_goal_center, inner.her_goal_scale
+            self.unscale = env.unwrapped.her_unscale_goal  # the task's inverse of its own scaling
             return
         k = env.observation_space["observation"].shape[0] // STATE_DIM  # stacked states
         self.observation_space = spaces.Dict(
@@ -85,9 +84,7 @@ class GoalDictNormalizer(gym.ObservationWrapper):
         return normalize_goal_obs(observation)
 
     def unscale(self, u: np.ndarray) -> np.ndarray:
-        """A scaled goal in the env's units."""
-        if self._task_view is not None:
-            return np.asarray(u, dtype=np.float64) * self._scale + self._center
+        """A scaled goal in the env's units (a task env's own inverse replaces this)."""
         return unscale_goal(u)
 
     def compute_reward(self, achieved_goal, desired_goal, info):
@@ -198,15 +195,16 @@ def train_sac_her_mega(
     torch.set_num_threads(1)
     venv = make_sac_env(env_kwargs, n_envs, seed)
     # HER samples only from finished episodes: wait for at least one full episode per env
-    learning_starts = max(learning_starts, n_envs * (int(venv.envs[0].unwrapped.max_episode_steps) + 1))
+    inner = venv.envs[0].unwrapped
+    learning_starts = max(learning_starts, n_envs * (int(inner.max_episode_steps) + 1))
+    her_kwargs: dict[str, Any] = {"n_sampled_goal": n_sampled_goal, "goal_selection_strategy": "future"}
     if task_of(env_kwargs) == "vvc":
         space = VelocityVectorControlEnv(**dict(env_kwargs, reward_type="MR"), simulator=_NoSim()).goal_space
         low, high = space.low_array, space.high_array
     else:
-        low, high = venv.envs[0].unwrapped.goal_low, venv.envs[0].unwrapped.goal_high
-    her_kwargs: dict[str, Any] = {"n_sampled_goal": n_sampled_goal, "goal_selection_strategy": "future"}
-    if task_of(env_kwargs) != "vvc" and venv.envs[0].unwrapped.reward_type == "NMR":
-        her_kwargs["copy_info_dict"] = True  # the task's NMR compute_reward reads the path in the infos
+        low, high = inner.goal_low, inner.goal_high
+        if inner.reward_type == "NMR":
+            her_kwargs["copy_info_dict"] = True  # the task's NMR compute_reward reads the path in the infos
     model = SAC(
         policy="MultiInputPolicy",
         env=venv,

@@ -73,32 +73,6 @@ class GoalQueue:
         return goal
 
 
-class _VVCGoals:
-    """The F-16's desired goal space as the callback uses it: ``sample`` and ``difficulty``."""
-
-    def __init__(self, space: Any) -> None:
-        self.space = space
-
-    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        return self.space.sample(rng, n)
-
-    def difficulty(self, goals: np.ndarray) -> np.ndarray:
-        return goal_difficulty(goals, self.space)
-
-
-class _TaskGoals:
-    """A task env's desired goals (:mod:`gcpo.tasks`) as the callback uses them."""
-
-    def __init__(self, env: Any) -> None:
-        self.env = env
-
-    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        return self.env.sample_desired_goals(rng, n)
-
-    def difficulty(self, goals: np.ndarray) -> np.ndarray:
-        return self.env.goal_difficulty(goals)
-
-
 class CurriculumCallback(BaseCallback):
     """Evaluate, update the curriculum, and install behavioural goals in the training envs.
 
@@ -149,7 +123,7 @@ class CurriculumCallback(BaseCallback):
             raise ValueError(f"record must be 'achieved' or 'desired', got {record!r}")
         self.curriculum = curriculum
         self.env_kwargs = dict(env_kwargs)
-        self.goal_space = _VVCGoals(get_goal_space(self.env_kwargs.get("goal_space", "hard")))
+        self.goal_space = get_goal_space(self.env_kwargs.get("goal_space", "hard"))
         self.goal_dim = 3
         self.eval_freq = int(eval_freq)
         self.n_eval_goals = int(n_eval_goals)
@@ -177,19 +151,28 @@ class CurriculumCallback(BaseCallback):
         return True
 
     # ------------------------------------------------------------------ the round
+    def _sample_eval_goals(self) -> np.ndarray:
+        """This round's evaluation goals, drawn from the desired goal space."""
+        return self.goal_space.sample(self.rng, self.n_eval_goals)
+
+    def _difficulty(self, goals: np.ndarray) -> np.ndarray:
+        return goal_difficulty(goals, self.goal_space)
+
+    def _recorded(self, result: Any) -> np.ndarray:
+        """The goals of the successful episodes that go to the curriculum (``record``)."""
+        return (result.final_achieved if self.record == "achieved" else result.goals)[result.success]
+
     def _evaluate(self, goals: np.ndarray):
         """Fly ``goals`` deterministically: (success under the env's reward, NMR success, MR
         success, lengths, the goals to record)."""
         if self._evaluator is None:
             self._evaluator = GoalEvaluator(env_kwargs=self.env_kwargs, n_envs=self.n_eval_envs)
         result = self._evaluator.evaluate(self.model, goals, deterministic=True)
-        ok = result.success
-        recorded = (result.final_achieved if self.record == "achieved" else result.goals)[ok]
-        return ok, result.success_nmr, result.success_mr, result.length, recorded
+        return result.success, result.success_nmr, result.success_mr, result.length, self._recorded(result)
 
     def evaluate_and_update(self) -> dict[str, Any]:
         """One curriculum round now (also callable by hand); returns its history entry."""
-        goals = self.goal_space.sample(self.rng, self.n_eval_goals)
+        goals = self._sample_eval_goals()
         ok, success_nmr, success_mr, length, recorded = self._evaluate(goals)
         self.curriculum.record_evaluation(np.asarray(recorded, dtype=np.float64).reshape(-1, self.goal_dim))
 
@@ -206,7 +189,7 @@ class CurriculumCallback(BaseCallback):
             "eval_success_rate_mr": float(np.mean(success_mr)),
             "eval_mean_length": float(np.mean(length[ok])) if ok.any() else None,
             "n_recorded": int(len(recorded)),
-            "behaviour_goal_difficulty": float(np.mean(self.goal_space.difficulty(first))),
+            "behaviour_goal_difficulty": float(np.mean(self._difficulty(first))),
             "behaviour_goals": first[: self.n_goal_samples].tolist(),
             "goals_dealt": int(dealt),
         }
@@ -236,14 +219,18 @@ class TaskCurriculumCallback(CurriculumCallback):
         from gcpo.rl.task_evaluation import TaskEvaluator
 
         self._task_evaluator = TaskEvaluator(env_kwargs=self.env_kwargs)
-        self.goal_space = _TaskGoals(self._task_evaluator.env)
         self.goal_dim = self._task_evaluator.goal_dim
+
+    def _sample_eval_goals(self) -> np.ndarray:
+        return self._task_evaluator.env.sample_desired_goals(self.rng, self.n_eval_goals)
+
+    def _difficulty(self, goals: np.ndarray) -> np.ndarray:
+        return self._task_evaluator.env.goal_difficulty(goals)
 
     def _evaluate(self, goals: np.ndarray):
         result = self._task_evaluator.evaluate(self.model, goals, deterministic=True)
         ok = result.success
-        recorded = (result.final_achieved if self.record == "achieved" else result.goals)[ok]
-        return ok, ok, ok, result.length, recorded
+        return ok, ok, ok, result.length, self._recorded(result)
 
     def _on_training_end(self) -> None:
         self._task_evaluator.close()

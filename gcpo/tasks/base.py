@@ -70,6 +70,10 @@ class TaskEnv(gym.Env):
             "desired_goal": ((np.asarray(obs["desired_goal"], dtype=np.float64) - c) / k).astype(np.float32),
         }
 
+    def her_unscale_goal(self, u: np.ndarray) -> np.ndarray:
+        """A goal of :meth:`her_observation` back in the env's units."""
+        return np.asarray(u, dtype=np.float64) * self.her_goal_scale + self.her_goal_center
+
     def _inner_seed(self, seed: int | None) -> int | None:
         """The seed for the wrapped simulator's reset: ``seed`` when given; at the first reset
         without one, one drawn from this env's generator (so ``reset(seed=s)`` once fixes the

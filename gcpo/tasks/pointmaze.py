@@ -297,10 +297,12 @@ class MazeDemonstrator:
         self.kp, self.kd = float(kp), float(kd)
         self.leave_and_return = env.reward_type == "NMR" if leave_and_return is None else bool(leave_and_return)
         self._stage = 0
+        self._away: np.ndarray | None = None
 
     def reset(self) -> None:
         """Call at every episode's reset."""
         self._stage = 0  # 0 to the goal, 1 away from it, 2 back (NMR)
+        self._away = None  # where stage 1 heads: found once per episode
 
     def _away_cell(self, goal: np.ndarray) -> tuple[int, int]:
         start = xy_cell(goal)
@@ -326,7 +328,9 @@ class MazeDemonstrator:
                 self._stage = 1
             elif self._stage == 1 and d >= self.env.away_distance + 0.05:
                 self._stage = 2
-        target_point = self._away_point(goal) if self._stage == 1 else goal
+        if self._stage == 1 and self._away is None:
+            self._away = cell_xy(self._away_cell(goal))
+        target_point = self._away if self._stage == 1 else goal
         here, there = xy_cell(pos), xy_cell(target_point)
         if not (_free(here) and _free(there)):  # a point in a wall's cell (the goal noise, a curriculum's goal): aim straight
             target = target_point
@@ -336,6 +340,3 @@ class MazeDemonstrator:
             path = shortest_path(here, there)
             target = cell_xy(path[1]) if len(path) > 2 else target_point
         return np.clip(self.kp * (target - pos) - self.kd * vel, -1.0, 1.0).astype(np.float32)
-
-    def _away_point(self, goal: np.ndarray) -> np.ndarray:
-        return cell_xy(self._away_cell(goal))
