@@ -20,20 +20,17 @@ stages:
       - gcpo/compute.py
       - gcpo/config.py
       - gcpo/curriculum
-      - gcpo/demos/__init__.py
-      - gcpo/demos/collect.py
-      - gcpo/demos/dataset.py
-      - gcpo/demos/mirror.py
-      - gcpo/demos/pid.py
-      - gcpo/demos/rollout.py
+      - gcpo/demos
       - gcpo/determinism.py
       - gcpo/envs
       - gcpo/figures.py
       - gcpo/files.py
       - gcpo/pipeline/__init__.py
       - gcpo/pipeline/collect.py
+      - gcpo/pipeline/common.py
       - gcpo/quality.py
       - gcpo/stage_cli.py
+      - gcpo/tasks
     params:               # not n_workers / chunk_size: speed only, the same bytes for any value
       - collect_demos.seed
       - collect_demos.demonstrator
@@ -42,6 +39,8 @@ stages:
       - collect_demos.max_episode_steps
       - collect_demos.grid
       - collect_demos.mirror
+      - collect_demos.task_goals  # read only for env.task reach / pointmaze (the F-16's outputs never record it)
+      - env.task
       - env.delta         # the demonstrations are judged with the task's tolerance, look-back and
       - env.n_r           # failure penalty; their goal space, reward and T_max are collect_demos'
       - env.gamma
@@ -104,6 +103,7 @@ stages:
       - collect_demos.goal_space
       - collect_demos.reward_type
       - collect_demos.max_episode_steps
+      - env.task            # reach / pointmaze: no refinement (D^0 passes through)
       - env.goal_space      # not env.frame_stack: the refinement's learners see the current state
       - env.reward_type
       - env.delta
@@ -416,6 +416,7 @@ stages:
       - gcpo/pipeline/report.py
       - gcpo/quality.py
       - gcpo/stage_cli.py
+      - gcpo/tasks
     params:
       - pretrain_bc         # which cells of the ablation tables this run fills
       - train_gcpo.curriculum

@@ -4,6 +4,7 @@
 seeds: [0, 1]             # every learning stage runs once per seed (in parallel); figures are mean +- std
 
 env:                      # the task that learning stages train and evaluate on (paper Table 5)
+  task: vvc               # vvc (the F-16) | reach | pointmaze (paper appendix D; README "Other tasks")
   goal_space: hard        # easy | medium | hard
   reward_type: NMR        # MR (eq. 4) | NMR (eq. 5)
   delta: 0.058            # success tolerance on the goal distance
@@ -23,6 +24,7 @@ collect_demos:            # PID demonstrations D^0 on a goal grid (paper appendi
     mu: [-80, 80, 10]
     chi: [-170, 170, 20]
   mirror: true
+  task_goals: 1000        # env.task reach / pointmaze: goals its demonstrator flies (the paper's 1000 demonstrations)
   n_workers: 0            # 0 = every core (speed only)
   chunk_size: 128         # speed only
 

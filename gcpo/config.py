@@ -270,6 +270,8 @@ DEMONSTRATOR_NAMES: tuple[str, ...] = DEMONSTRATORS
 :data:`gcpo.curriculum.samplers.SAMPLER_NAMES`)"""
 LR_SCHEDULES = ("constant", "linear")
 MAX_EPISODE_STEPS = 100_000
+TASK_NAMES: tuple[str, ...] = ("vvc", "reach", "pointmaze")
+"""``env.task``'s choices (:data:`gcpo.tasks.TASKS`, named here so that reading params imports no simulator)"""
 """the largest episode cap accepted (the reference's demonstrations use 1200)"""
 MAX_FRAME_STACK = 32
 """the most states the policy may see (its input grows by 11 features per state)"""
@@ -298,8 +300,15 @@ def _check_rollout(prefix: str, n_envs: int, n_steps: int, batch_size: int) -> N
 
 @dataclass(frozen=True)
 class EnvParams:
-    """``env``: the task every learning stage trains and evaluates on (paper Table 5)."""
+    """``env``: the task every learning stage trains and evaluates on (paper Table 5).
 
+    ``task`` picks the goal-conditioned problem (:mod:`gcpo.tasks`): ``vvc``, the F-16, or
+    ``reach`` / ``pointmaze`` (paper appendix D). For those two, ``reward_type`` (MR: the env's
+    own; NMR: its path condition), ``max_episode_steps`` (their T_max) and ``gamma`` are theirs;
+    ``goal_space``, ``delta`` and ``n_r`` are the F-16's only, and ``frame_stack`` must be 1."""
+
+    task: str = spec("vvc", "the task: vvc (the F-16) | reach (PandaReach) | pointmaze (PointMaze large)",
+                     choices=TASK_NAMES)
     goal_space: str = spec("hard", "desired goal space", choices=GOAL_SPACE_NAMES)
     reward_type: str = spec("NMR", "Markovian (MR, eq. 4) or non-Markovian (NMR, eq. 5) reward", choices=("MR", "NMR"))
     delta: float = spec(0.058, "success tolerance on the goal distance", gt=0.0)
@@ -315,7 +324,22 @@ class EnvParams:
         ge=1, le=MAX_FRAME_STACK,
     )
 
+    @property
+    def is_vvc(self) -> bool:
+        """Whether the task is the F-16's (every other task is one of :mod:`gcpo.tasks`)."""
+        return self.task == "vvc"
+
     def validate(self, prefix: str) -> None:
+        if not self.is_vvc:
+            if self.frame_stack != 1:
+                raise ParamsError(
+                    f"{prefix}.frame_stack = {self.frame_stack} with {prefix}.task = {self.task!r}: frame stacking is "
+                    f"the F-16's (paper appendix F); allowed: 1"
+                )
+            if self.max_episode_steps < 3:
+                raise ParamsError(f"{prefix}.max_episode_steps = {self.max_episode_steps} with {prefix}.task = "
+                                  f"{self.task!r}; allowed: >= 3")
+            return
         if self.n_r > self.max_episode_steps:
             raise ParamsError(
                 f"{prefix}.n_r = {self.n_r} exceeds {prefix}.max_episode_steps = {self.max_episode_steps}: "
@@ -326,7 +350,17 @@ class EnvParams:
         """The keyword arguments of :class:`gcpo.envs.VelocityVectorControlEnv` for this task;
         ``override`` replaces some (the demonstrations' own goal space, reward and T_max).
         ``frame_stack`` is there only when it is not 1 (the env's default), so that the kwargs of
-        the default task, which some outputs record, stay what they were before the key existed."""
+        the default task, which some outputs record, stay what they were before the key existed.
+        For a task of :mod:`gcpo.tasks` they are ``task``, ``reward_type`` and ``max_episode_steps``
+        (:func:`gcpo.tasks.make_goal_env`); ``override`` may replace the last two."""
+        if not self.is_vvc:
+            task_kw: dict[str, Any] = {"task": self.task, "reward_type": self.reward_type,
+                                       "max_episode_steps": self.max_episode_steps}
+            unknown = set(override) - {"reward_type", "max_episode_steps", "frame_stack", "goal_space"}
+            if unknown:
+                raise TypeError(f"unknown env keyword(s) {sorted(unknown)}")
+            task_kw.update({k: v for k, v in override.items() if k in task_kw})
+            return task_kw
         kw: dict[str, Any] = {
             "goal_space": self.goal_space,
             "reward_type": self.reward_type,
@@ -386,6 +420,10 @@ class CollectParams:
     )
     grid: GridParams = spec(default_factory=GridParams, help="the goal grid")
     mirror: bool = spec(True, "add chi-mirrored trajectories where they succeed and are shorter")
+    task_goals: int = spec(
+        1000, "goals the demonstrator of a task of gcpo.tasks flies for D^0 (env.task reach or pointmaze; "
+        "the paper's 1000), drawn from the task's desired goals", ge=2, le=1_000_000,
+    )
     n_workers: int = spec(0, "worker processes (0 = every core); speed only: the same bytes for any value", ge=0)
     chunk_size: int = spec(128, "goals per resumable chunk; speed only: the same bytes for any value", ge=1)
 
@@ -400,7 +438,13 @@ class CollectParams:
                 )
 
     def env_kwargs(self, env: EnvParams) -> dict[str, Any]:
-        """The demonstrations' env: the task's ``env`` with this section's goal space, reward and T_max."""
+        """The demonstrations' env: the task's ``env`` with this section's goal space, reward and T_max
+        (a task of :mod:`gcpo.tasks`: its reward and T_max)."""
+        if not env.is_vvc:
+            if self.max_episode_steps < 3:
+                raise ParamsError(f"collect_demos.max_episode_steps = {self.max_episode_steps} with env.task = "
+                                  f"{env.task!r}; allowed: >= 3")
+            return env.env_kwargs(reward_type=self.reward_type, max_episode_steps=self.max_episode_steps)
         if env.n_r > self.max_episode_steps:
             raise ParamsError(
                 f"env.n_r = {env.n_r} exceeds collect_demos.max_episode_steps = {self.max_episode_steps}: "
@@ -422,10 +466,16 @@ SPEED_KNOBS: dict[str, tuple[str, ...]] = {
 DVC param, and no output records them (tests/test_speed_knobs.py)"""
 
 
-def outcome_dict(obj: Any, section: str) -> dict[str, Any]:
-    """:func:`to_dict` of a section without its :data:`SPEED_KNOBS` (what outputs may record)."""
+TASK_KEYS: dict[str, tuple[str, ...]] = {"collect_demos": ("task_goals",)}
+"""keys read only for a task of :mod:`gcpo.tasks` (``env.task`` not ``vvc``): the F-16's outputs
+never record them"""
+
+
+def outcome_dict(obj: Any, section: str, task: str = "vvc") -> dict[str, Any]:
+    """:func:`to_dict` of a section without its :data:`SPEED_KNOBS` (what outputs may record), and
+    on the F-16 (``task`` vvc) without its :data:`TASK_KEYS`."""
     d = to_dict(obj)
-    for k in SPEED_KNOBS.get(section, ()):
+    for k in SPEED_KNOBS.get(section, ()) + (TASK_KEYS.get(section, ()) if task == "vvc" else ()):
         d.pop(k, None)
     return d
 

@@ -54,11 +54,27 @@ def plot_bc_loss(rows: Sequence[Mapping[str, Any]], path: Path) -> None:
     _save_tight(fig, path)
 
 
-def training_figures(histories: Sequence[Sequence[Mapping[str, Any]]], out: Path, goal_space: str, title: str) -> None:
-    """``curve.csv`` / ``success.png`` / ``difficulty.png`` and ``goals.csv`` / ``goals.png``."""
+GoalAxes = Sequence[tuple[str, str, float, float]]
+"""a goal's axes: ``(column, label, low, high)`` per coordinate"""
+
+
+def _goal_axes(goal_space: "str | GoalAxes") -> list[tuple[str, str, float, float]]:
+    """The axes of the F-16's goal space named ``goal_space`` (v, mu, chi), or the given ones (a task's)."""
+    if not isinstance(goal_space, str):
+        return [tuple(a) for a in goal_space]  # type: ignore[misc]
     from gcpo.envs import get_goal_space
 
     space = get_goal_space(goal_space)
+    names = (("v", "v [m/s]"), ("mu", "mu [deg]"), ("chi", "chi [deg]"))
+    return [(c, lab, space.low[j], space.high[j]) for j, (c, lab) in enumerate(names)]
+
+
+def training_figures(histories: Sequence[Sequence[Mapping[str, Any]]], out: Path, goal_space: "str | GoalAxes",
+                     title: str) -> None:
+    """``curve.csv`` / ``success.png`` / ``difficulty.png`` and ``goals.csv`` / ``goals.png``;
+    ``goal_space``: the F-16's goal space, or a task's goal axes (:func:`gcpo.tasks.goal_axes`)."""
+    axes_spec = _goal_axes(goal_space)
+    cols = [a[0] for a in axes_spec]
     curve, goals = [], []
     for hist in histories:
         for h in hist:
@@ -72,9 +88,9 @@ def training_figures(histories: Sequence[Sequence[Mapping[str, Any]]], out: Path
                 }
             )
             for g in h.get("behaviour_goals") or []:
-                goals.append({"seed": h["seed"], "timesteps": h["timesteps"], "v": g[0], "mu": g[1], "chi": g[2]})
+                goals.append({"seed": h["seed"], "timesteps": h["timesteps"], **{c: g[j] for j, c in enumerate(cols)}})
     write_csv(out / "curve.csv", curve, ["seed", "timesteps", "eval_success_rate", "eval_success_rate_mr", "behaviour_goal_difficulty"])
-    write_csv(out / "goals.csv", goals, ["seed", "timesteps", "v", "mu", "chi"])
+    write_csv(out / "goals.csv", goals, ["seed", "timesteps", *cols])
     plt = _plt()
     for key, fname, ylabel in (
         ("eval_success_rate", "success.png", "online evaluation success rate"),
@@ -92,38 +108,39 @@ def training_figures(histories: Sequence[Sequence[Mapping[str, Any]]], out: Path
         _save_tight(fig, out / fname)
     # the sampled behavioural goals over training (paper fig. 3c): one histogram per stage of training
     if goals:
-        g = np.array([[r["timesteps"], r["v"], r["mu"], r["chi"]] for r in goals], dtype=float)
+        g = np.array([[r["timesteps"], *(r[c] for c in cols)] for r in goals], dtype=float)
         t = g[:, 0]
         edges = np.quantile(t, [0, 1 / 3, 2 / 3, 1])
-        fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-        names = ("v [m/s]", "mu [deg]", "chi [deg]")
+        fig, axes = plt.subplots(1, len(cols), figsize=(13 if len(cols) == 3 else 9, 3.6))
         for j, ax in enumerate(axes):
+            _, label, lo, hi = axes_spec[j]
             for k, lab in enumerate(("early", "middle", "late")):
                 sel = (t >= edges[k]) & ((t <= edges[k + 1]) if k == 2 else (t < edges[k + 1]))
                 if sel.any():
-                    ax.hist(g[sel, j + 1], bins=20, range=(space.low[j], space.high[j]), histtype="step", label=lab, density=True)
-            ax.set_xlabel(names[j])
+                    ax.hist(g[sel, j + 1], bins=20, range=(lo, hi), histtype="step", label=lab, density=True)
+            ax.set_xlabel(label)
         axes[0].set_ylabel("density of behavioural goals")
         axes[-1].legend(fontsize=8)
         fig.suptitle(f"{title}: behavioural goals over training")
         _save_tight(fig, out / "goals.png")
 
 
-def plot_achieved_goals(results: Sequence[Mapping[str, Any]], path: Path, goal_space: str, title: str) -> None:
-    """Histogram of achieved goals of successful evaluation episodes (paper fig. 3b), all seeds."""
-    from gcpo.envs import get_goal_space
-
-    space = get_goal_space(goal_space)
+def plot_achieved_goals(results: Sequence[Mapping[str, Any]], path: Path, goal_space: "str | GoalAxes",
+                        title: str) -> None:
+    """Histogram of achieved goals of successful evaluation episodes (paper fig. 3b), all seeds;
+    ``goal_space`` as in :func:`training_figures`."""
+    axes_spec = _goal_axes(goal_space)
+    d = len(axes_spec)
     plt = _plt()
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    names = ("v [m/s]", "mu [deg]", "chi [deg]")
+    fig, axes = plt.subplots(1, d, figsize=(13 if d == 3 else 9, 3.6))
     goals = np.concatenate([np.asarray(r["goals"]) for r in results[:1]])
     for j, ax in enumerate(axes):
-        ax.hist(goals[:, j], bins=20, range=(space.low[j], space.high[j]), histtype="step", color="grey", label="desired (all)")
+        _, label, lo, hi = axes_spec[j]
+        ax.hist(goals[:, j], bins=20, range=(lo, hi), histtype="step", color="grey", label="desired (all)")
         for r in results:
-            a = np.asarray(r["achieved"]).reshape(-1, 3)
-            ax.hist(a[:, j], bins=20, range=(space.low[j], space.high[j]), alpha=0.5, label=f"achieved, seed {r['metrics']['seed']}")
-        ax.set_xlabel(names[j])
+            a = np.asarray(r["achieved"]).reshape(-1, d)
+            ax.hist(a[:, j], bins=20, range=(lo, hi), alpha=0.5, label=f"achieved, seed {r['metrics']['seed']}")
+        ax.set_xlabel(label)
     axes[0].set_ylabel("goals")
     axes[-1].legend(fontsize=8)
     fig.suptitle(f"{title}: achieved goals of successful evaluation episodes")
@@ -251,4 +268,30 @@ def plot_coverage(
     fig.tight_layout()
     if im is not None:
         fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8, label="success")
+    return _save(fig, path)
+
+
+def plot_goal_success(path: str | Path, goals: np.ndarray, success: np.ndarray, axes: GoalAxes, *,
+                      title: str = "demonstration coverage") -> Path:
+    """A task's tried goals on its first two axes (a scatter per pair of axes for a 3-D goal),
+    each a dot coloured by success (the coverage figure of a task of :mod:`gcpo.tasks`)."""
+    plt = _plt()
+    spec = _goal_axes(axes)
+    goals = np.asarray(goals, dtype=np.float64).reshape(-1, len(spec))
+    success = np.asarray(success, dtype=bool).reshape(-1)
+    pairs = [(0, 1)] if len(spec) == 2 else [(0, 1), (0, 2), (1, 2)]
+    fig, axs = plt.subplots(1, len(pairs), figsize=(4.6 * len(pairs), 4.2), squeeze=False)
+    for ax, (i, j) in zip(axs[0], pairs):
+        for ok, colour, lab in ((False, "#d62728", "failed"), (True, "#2ca02c", "succeeded")):
+            sel = success == ok
+            ax.scatter(goals[sel, i], goals[sel, j], s=6, c=colour, alpha=0.6, label=f"{lab} ({int(sel.sum())})")
+        ax.set_xlim(spec[i][2], spec[i][3])
+        ax.set_ylim(spec[j][2], spec[j][3])
+        ax.set_xlabel(spec[i][1])
+        ax.set_ylabel(spec[j][1])
+        ax.grid(alpha=0.3)
+    axs[0][-1].legend(fontsize=8)
+    total = f"{int(success.sum())}/{success.size} goals, {100.0 * success.mean():.1f} %" if success.size else "no goals"
+    fig.suptitle(f"{title}: {total}", fontsize=9)
+    fig.tight_layout()
     return _save(fig, path)

@@ -23,7 +23,9 @@ import sys
 from pathlib import Path
 from typing import Any, Mapping
 
-__all__ = ["PROJECT", "TINY", "make_pipeline_repo", "override", "run_in", "stages_ran", "tiny_params"]
+__all__ = [
+    "PROJECT", "TASK_TINY", "TINY", "make_pipeline_repo", "override", "run_in", "stages_ran", "tiny_params",
+]
 
 PROJECT = Path(__file__).resolve().parents[1]
 """the checkout this package is imported from"""
@@ -63,6 +65,19 @@ TINY: dict[str, Any] = {
     "evaluate": {"n_goals": 8, "n_envs": 8},
 }
 """a params override: the whole pipeline in a few minutes on the easy goal space"""
+
+
+TASK_TINY: dict[str, dict[str, Any]] = {
+    task: {
+        "env": {"task": task, "max_episode_steps": t_max},
+        "collect_demos": {"task_goals": 12, "max_episode_steps": t_max},
+        "pretrain_bc": {"demos": 0, "eval_goals": 4},
+        "evaluate": {"n_goals": 6},
+    }
+    for task, t_max in (("reach", 50), ("pointmaze", 400))
+}
+"""per task of :mod:`gcpo.tasks`, an override on top of :data:`TINY`: the pipeline on that task
+(its D^0 only, a short T_max, a dozen demonstrations)"""
 
 
 def override(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:

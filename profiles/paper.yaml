@@ -18,6 +18,7 @@ seeds:
 - 3
 - 4
 env:
+  task: vvc
   goal_space: hard
   reward_type: NMR
   delta: 0.058
@@ -45,6 +46,7 @@ collect_demos:
     - 170
     - 5
   mirror: true
+  task_goals: 1000
   n_workers: 0
   chunk_size: 128
 refine_demos:

@@ -7,7 +7,8 @@ Reads the ``collect_demos`` section (:class:`gcpo.config.CollectParams`) and the
 section, validated before anything is written (a bad value: one line ``error: ...`` on stderr,
 exit status 2). Finished chunks of the grid are kept under ``--cache`` (default
 ``data/.cache/collect_demos/<key>``, outside the DVC out, which DVC deletes before a rerun), so a
-killed run resumes. The work: :func:`gcpo.pipeline.collect.run`.
+killed run resumes. The work: :func:`gcpo.pipeline.collect.run`; on a task of :mod:`gcpo.tasks`
+(``env.task`` reach or pointmaze), :func:`gcpo.pipeline.collect.run_task`.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 
 from gcpo.compute import start
 from gcpo.config import CollectParams, ComputeParams, EnvParams, load_section, read_params
-from gcpo.pipeline.collect import check_grid, check_out, run
+from gcpo.pipeline.collect import check_grid, check_out, run, run_task
 from gcpo.stage_cli import parser, run_stage
 
 
@@ -34,6 +35,10 @@ def stage(argv: list[str] | None = None) -> None:
     env = load_section(EnvParams, "env", params=raw)
     compute = load_section(ComputeParams, "compute", params=raw)
     params.env_kwargs(env)  # cross-section checks
+    if not env.is_vvc:  # a task of gcpo.tasks: its demonstrator on its desired goals
+        check_out(Path(args.out))
+        run_task(params, env, out=args.out, metrics=args.metrics, plots=args.plots, progress=not args.no_progress)
+        return
     goals = check_grid(params)
     check_out(Path(args.out))
     start(compute)  # ray: join the cluster now; no Ray or no cluster is one error line, before any work

@@ -30,7 +30,7 @@ def stage(argv: list[str] | None = None) -> None:
     env = load_section(EnvParams, "env", params=raw)
     seeds = load_seeds(params=raw)
     compute = load_section(ComputeParams, "compute", params=raw)
-    src = check_demos(require_dir(args.demos, "--demos"), p)
+    src = check_demos(require_dir(args.demos, "--demos"), p, env)
     start(compute)  # ray: join the cluster now; no Ray or no cluster is one error line, before any work
     run(src=src, p=p, env=env, seeds=seeds, out=args.out, metrics=args.metrics, plots=args.plots,
         compute=compute)

@@ -123,11 +123,11 @@ def test_collection_bytes_do_not_depend_on_workers_or_chunks(tmp_path):
     """The demonstration set's bytes (the stage's output) with 1 or 2 workers and any chunking."""
     stage = SimpleNamespace(**runpy.run_path(str(ROOT / "stages" / "collect_demos.py")))  # its main, not run
     base = {
-        "env": {"goal_space": "easy", "reward_type": "NMR", "delta": 0.058, "n_r": 10, "max_episode_steps": 400,
+        "env": {"task": "vvc", "goal_space": "easy", "reward_type": "NMR", "delta": 0.058, "n_r": 10, "max_episode_steps": 400,
                 "gamma": 0.995, "frame_stack": 1},
         "collect_demos": {"seed": 0, "demonstrator": "classic", "goal_space": "easy", "reward_type": "NMR",
                           "max_episode_steps": 200, "grid": {"v": [180, 220, 40], "mu": [-10, 10, 10], "chi": [10, 20, 10]},
-                          "mirror": True, "n_workers": 1, "chunk_size": 4},
+                          "mirror": True, "task_goals": 1000, "n_workers": 1, "chunk_size": 4},
         "compute": PARAMS["compute"],
     }
     outs = []

@@ -1,6 +1,6 @@
 """The report's ablation tables: the paper's Table 2 at every demonstration level, its Table 3
 (N x kappa per self-curriculum method), its Table 8 (demonstration quantity and goal
-distribution) and its appendix F (frame stacking), each cell from a *run*: this workspace's pipeline run, or an experiment that
+distribution), its appendix F (frame stacking) and its Table 7 (Reach and PointMaze), each cell from a *run*: this workspace's pipeline run, or an experiment that
 ``python -m gcpo.experiments collect`` kept in the experiments file (``reports/experiments.json``).
 
 A run fills a cell when its params have the cell's values and every param it changed against the
@@ -108,7 +108,10 @@ def _free(key: str) -> bool:
 
 def fills(run: Run, spec: Mapping[str, Any]) -> bool:
     """Whether ``run`` fills the cell ``spec`` (dotted key -> value): it has every value, and
-    changed nothing else but :data:`FREE_KEYS`."""
+    changed nothing else but :data:`FREE_KEYS`. A run on another task (``env.task``) fills only
+    cells that name that task."""
+    if run.params.get("env.task", "vvc") != spec.get("env.task", "vvc"):
+        return False
     if not all(k in run.params and _same(run.params[k], v) for k, v in spec.items()):
         return False
     return all(k in spec or _free(k) for k in run.changed)
@@ -400,8 +403,87 @@ def framestack_section(runs: Sequence[Run], labels: Mapping[str, str]) -> list[s
     ]
 
 
+PAPER_TABLE7: dict[tuple[str, str], dict[str, tuple[float, float]]] = {
+    ("reach", "MR"): {"sac_her_mega": (100.0, 0.0), "bc": (70.63, 2.99), "gcpo": (100.0, 0.0)},
+    ("reach", "NMR"): {"sac_her_mega": (0.72, 1.34), "bc": (10.52, 11.70), "gcpo": (80.26, 17.01)},
+    ("pointmaze", "MR"): {"sac_her_mega": (100.0, 0.0), "bc": (75.96, 5.34), "gcpo": (93.33, 3.06)},
+    ("pointmaze", "NMR"): {"sac_her_mega": (4.17, 0.93), "bc": (22.8, 3.71), "gcpo": (47.50, 8.06)},
+}
+"""the paper's Table 7: success % on Reach and PointMaze per reward (5 seeds)"""
+
+TABLE7_METHODS = ("sac_her_mega", "bc", "gcpo")
+TASK_LABELS = {"reach": "Reach", "pointmaze": "PointMaze"}
+
+
+def task_run(runs: Sequence[Run], task: str, reward_type: str) -> Run | None:
+    """The first run on ``task`` (``env.task``) under ``reward_type`` that evaluated GCPO. A task's
+    run changes the budgets that fit its simulator's speed, so any other change is allowed; the
+    table says which budgets each cell had."""
+    for r in runs:
+        if (r.params.get("env.task") == task and r.params.get("env.reward_type") == reward_type
+                and "metrics/evaluate/gcpo.json" in r.metrics):
+            return r
+    return None
+
+
+def _task_cell(run: Run | None, method: str, reward_type: str, paper: tuple[float, float]) -> str:
+    stat = seed_stat(run, method, f"success_rate_{reward_type.lower()}") if run is not None else None
+    ours = "not run" if stat is None else f"{stat[0]:.2f} ± {stat[1]:.2f}"
+    return f"{ours} ({_paper(paper)})"
+
+
+def _budget(run: Run | None) -> str:
+    if run is None:
+        return "–"
+    p = run.params
+    return (f"{p.get('collect_demos.task_goals')} goals, PPO {p.get('train_gcpo.ppo.total_steps')}, "
+            f"SAC {p.get('train_sac_her_mega.total_steps')}, T_max {p.get('env.max_episode_steps')}, "
+            f"seeds {p.get('seeds')}, {p.get('evaluate.n_goals')} eval goals")
+
+
+def table7_section(runs: Sequence[Run]) -> list[str]:
+    """The paper's Table 7: SAC + HER + MEGA, BC and GCPO on Reach and PointMaze under MR and NMR,
+    each row from a run of that task and reward (:func:`task_run`), and the paper's ordering checked."""
+    rows, checks, used = [], [], []
+    for task in ("reach", "pointmaze"):
+        for rt in ("MR", "NMR"):
+            run = task_run(runs, task, rt)
+            used.append(run)
+            paper = PAPER_TABLE7[(task, rt)]
+            cells = [_task_cell(run, m, rt, paper[m]) for m in TABLE7_METHODS]
+            rows.append(f"| {TASK_LABELS[task]} | {rt} | " + " | ".join(cells) + f" | {_budget(run)} |")
+            key = f"success_rate_{rt.lower()}"
+            g = seed_stat(run, "gcpo", key) if run is not None else None
+            sac = seed_stat(run, "sac_her_mega", key) if run is not None else None
+            if g is None or sac is None:
+                continue
+            gap = g[0] - sac[0]
+            if rt == "MR":
+                verdict = "close to" if abs(gap) <= 10.0 else ("above" if gap > 0 else "below")
+                checks.append(f"{TASK_LABELS[task]}, MR: GCPO {g[0]:.1f} % is {verdict} SAC + HER + MEGA "
+                              f"{sac[0]:.1f} % (paper: about equal)")
+            else:
+                verdict = "above" if gap > 0 else "not above"
+                checks.append(f"{TASK_LABELS[task]}, NMR: GCPO {g[0]:.1f} % is {verdict} SAC + HER + MEGA "
+                              f"{sac[0]:.1f} % by {gap:+.1f} points (paper: far above, +{paper['gcpo'][0] - paper['sac_her_mega'][0]:.1f})")
+    return [
+        "## Table 7: Reach and PointMaze",
+        "",
+        "Success % under each task's own reward, ours (paper); the paper: 5 seeds, its budgets. A row comes from a "
+        "run with `env.task` and `env.reward_type` set (README, \"Other tasks\"); its budgets are in the last column.",
+        "",
+        "| Task | Reward | SAC + HER + MEGA | BC | GCPO | our budget |",
+        "|---|---|---|---|---|---|",
+        *rows,
+        "",
+        *([f"- {c}" for c in checks] or ["- no task run yet"]),
+        "",
+        _used(used),
+    ]
+
+
 def ablation_sections(runs: Sequence[Run], labels: Mapping[str, str],
                       paper_table2: Mapping[str, Mapping[int, tuple[float, float]]]) -> list[str]:  # fmt: skip
-    """The three sections, in the report's order, separated by blank lines."""
+    """The report's ablation sections, in its order, separated by blank lines."""
     return [*levels_section(runs, labels, paper_table2), "", *table3_section(runs), "", *table8_section(runs), "",
-            *framestack_section(runs, labels)]
+            *framestack_section(runs, labels), "", *table7_section(runs)]

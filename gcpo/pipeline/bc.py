@@ -9,7 +9,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from gcpo.config import BCParams, ComputeParams, EnvParams, ParamsError
+from gcpo.config import BCParams, ComputeParams, EnvParams, ParamsError, to_dict
 from gcpo.files import staged_dir, write_csv, write_json
 from gcpo.pipeline.common import flat_summary, history_rows, log, run_replicates, stage_seed, without_wall_clock
 from gcpo.pipeline.models import policy_spaces, save_policy
@@ -20,13 +20,25 @@ def demos_path(root: Path, k: int) -> Path:
     return root / "d0" if k == 0 else root / "refined" / f"d{k}"
 
 
-def check_demos(root: Path, p: BCParams) -> Path:
+def check_demos(root: Path, p: BCParams, env: EnvParams | None = None) -> Path:
     """The set ``p.demos`` names under ``root``, checked to exist, to load, and to keep at least
     two demonstrations after ``p.goals``, ``p.fraction`` and ``p.count``
-    (:func:`select_demos`); :class:`ParamsError` naming the key otherwise."""
+    (:func:`select_demos`); :class:`ParamsError` naming the key otherwise (on a task of
+    :mod:`gcpo.tasks`, ``env``: only D^0, with no goal filter)."""
     from gcpo.demos.dataset import DemoSet, fraction_size
 
     src = demos_path(root, p.demos)
+    if env is not None and not env.is_vvc:
+        if p.demos != 0:
+            raise ParamsError(
+                f"pretrain_bc.demos = {p.demos} with env.task = {env.task!r}: IRPO refines the F-16's demonstrations "
+                "only, so a task has D^0 alone; allowed: 0"
+            )
+        if p.goals.active:
+            raise ParamsError(
+                f"pretrain_bc.goals = {to_dict(p.goals)} with env.task = {env.task!r}: the filter is on the F-16's goal "
+                "axes (v, mu, chi); allowed: null on every axis"
+            )
     if not src.exists():
         sets = [root / "d0", *sorted((root / "refined").glob("d*"))]
         have = sorted(int(d.name[1:]) for d in sets if d.is_dir() and d.name[1:].isdigit())
@@ -92,8 +104,13 @@ def pretrain_bc(*, demos_dir: str, p: BCParams, env: EnvParams, replicate: int, 
     perm = rng.permutation(n)
     n_val = min(n - 1, max(1, int(round(p.val_fraction * n)))) if p.val_fraction > 0 else 0
     train_idx, val_idx = np.sort(perm[n_val:]), np.sort(perm[:n_val])
-    train_t = used.subset(train_idx).to_transitions(env.frame_stack)
-    val_t = used.subset(val_idx).to_transitions(env.frame_stack) if n_val else None
+    encode = None
+    if not env.is_vvc:  # the task's own policy encoding of its observation
+        from gcpo.tasks import task_class
+
+        encode = task_class(env.task).encode_observation
+    train_t = used.subset(train_idx).to_transitions(env.frame_stack, encode=encode)
+    val_t = used.subset(val_idx).to_transitions(env.frame_stack, encode=encode) if n_val else None
     obs_space, act_space = policy_spaces(env)
     t0 = time.perf_counter()
 
@@ -120,7 +137,17 @@ def pretrain_bc(*, demos_dir: str, p: BCParams, env: EnvParams, replicate: int, 
     }
     best = min(history, key=lambda r: (r["val_loss"] if r.get("val_loss") is not None else r["train_loss"]))
     metrics.update(best_epoch=best["epoch"], train_loss=best["train_loss"], val_loss=best.get("val_loss"))
-    if p.eval_goals > 0:
+    if p.eval_goals > 0 and not env.is_vvc:
+        from gcpo.rl.task_evaluation import evaluate_task_goals
+        from gcpo.tasks import sample_task_goals
+
+        goals = sample_task_goals(env.env_kwargs(), np.random.default_rng(seed + 1), p.eval_goals)
+        r = evaluate_task_goals(policy, goals, env_kwargs=env.env_kwargs(), seed=seed + 2)
+        rate = float(r.success.mean())
+        metrics.update({"eval_goals": p.eval_goals, f"success_rate_{env.reward_type.lower()}": rate,
+                        "mean_length": float(r.length.mean())})
+        log(f"pretrain_bc seed {replicate}: quick eval on {env.task} {env.reward_type} {rate:.3f}")
+    elif p.eval_goals > 0:
         goals = get_goal_space(env.goal_space).sample(np.random.default_rng(seed + 1), p.eval_goals)
         s = summarize(evaluate_policy_on_goals(policy, goals, env_kwargs=env.env_kwargs(), n_envs=16))
         metrics.update(

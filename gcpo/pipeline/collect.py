@@ -42,6 +42,13 @@ def check_out(out: Path) -> None:
         )
 
 
+def set_metrics(s: dict[str, Any]) -> dict[str, Any]:
+    """The metrics of a demonstration set's ``summary()``."""
+    keys = ("n_trajectories", "n_transitions", "coverage_pct", "length_mean", "length_std", "smoothness_mean",
+            "smoothness_std")
+    return {"covered_goals": s["successes"], **{k: s[k] for k in keys}}
+
+
 def run(
     params: CollectParams, env: EnvParams, goals: np.ndarray, *, out: str, metrics: str, plots: str, cache: str,
     progress: bool = True, compute: ComputeParams | None = None,
@@ -90,14 +97,7 @@ def run(
         "pid_success_pct": pid_summary["coverage_pct"],
         "pid_length_mean": pid_summary["length_mean"],
         "pid_length_std": pid_summary["length_std"],
-        "n_trajectories": s["n_trajectories"],
-        "n_transitions": s["n_transitions"],
-        "covered_goals": s["successes"],
-        "coverage_pct": s["coverage_pct"],
-        "length_mean": s["length_mean"],
-        "length_std": s["length_std"],
-        "smoothness_mean": s["smoothness_mean"],
-        "smoothness_std": s["smoothness_std"],
+        **set_metrics(s),
         "mirror_candidates": mirror_stats.candidates if mirror_stats else 0,
         "mirror_succeeded": mirror_stats.succeeded if mirror_stats else 0,
         "mirror_success_pct": 100.0 * mirror_stats.success_fraction if mirror_stats else 0.0,
@@ -123,6 +123,65 @@ def run(
         f"collect_demos: {m['pid_successes']}/{m['goals_tried']} goals flown successfully by the PID, "
         f"{m['n_trajectories']} demonstrations ({m['coverage_pct']:.1f} % coverage, "
         f"{m['mirror_added']} from mirroring), length {m['length_mean']:.0f} ± {m['length_std']:.0f}, "
+        f"{m['steps_per_s']:.0f} steps/s -> {out}"
+    )
+    return m
+
+
+def run_task(
+    params: CollectParams, env: EnvParams, *, out: str, metrics: str, plots: str, progress: bool = True,
+) -> dict[str, Any]:
+    """The stage on a task of :mod:`gcpo.tasks` (``env.task`` reach or pointmaze): the task's
+    demonstrator flies ``params.task_goals`` goals drawn from the task's desired goals (seed
+    ``params.seed``) under ``params.reward_type`` and ``params.max_episode_steps``
+    (:func:`gcpo.demos.tasks.collect_task_demos`); the set into ``out`` (atomically), flat
+    metrics into ``metrics``, ``lengths.csv`` / ``lengths.png`` / ``coverage.png`` (the tried
+    goals coloured by success) into ``plots``. Returns the metrics."""
+    from gcpo import figures
+    from gcpo.demos.tasks import collect_task_demos
+    from gcpo.pipeline.common import log
+    from gcpo.tasks import goal_axes, sample_task_goals
+
+    t0 = time.perf_counter()
+    env_kwargs = params.env_kwargs(env)
+    goals = sample_task_goals(env_kwargs, np.random.default_rng(params.seed), params.task_goals)
+    every = max(1, len(goals) // 10)
+
+    def tick(done: int, total: int) -> None:
+        if progress and (done % every == 0 or done == total):
+            log(f"collect_demos ({env.task}): {done}/{total} goals flown")
+
+    demos = collect_task_demos(
+        env_kwargs, goals, seed=params.seed, progress=tick,
+        meta={"stage": SECTION, "params": outcome_dict(params, SECTION, env.task)},
+    )
+    demos.save(out)  # atomic: the previous set, or the complete new one
+    wall = time.perf_counter() - t0
+    s = demos.summary()
+    steps = int(np.sum(demos.length)) if demos.n_trajectories else 0
+    flown = int(np.sum(np.asarray(demos.tried_length)))
+    m = {
+        "task": env.task,
+        "reward_type": params.reward_type,
+        "goals_tried": int(len(goals)),
+        "pid_successes": s["successes"],
+        "pid_success_pct": s["coverage_pct"],
+        **set_metrics(s),
+        "env_steps": steps,
+        "flown_steps": flown,
+        "wall_s": wall,
+        "steps_per_s": flown / wall if wall > 0 else 0.0,
+        "content_hash": demos.content_hash(),
+    }
+    write_json(Path(metrics), m)
+    plot_dir = Path(plots)
+    figures.write_length_csv(plot_dir / "lengths.csv", demos.length, bin_width=20, max_length=params.max_episode_steps)
+    figures.plot_length_histogram(plot_dir / "lengths.png", demos.length, title=f"D_E^0 lengths ({env.task})")
+    figures.plot_goal_success(plot_dir / "coverage.png", demos.tried_goal, demos.tried_success, goal_axes(env.task),
+                              title=f"D_E^0 coverage ({env.task}, {params.reward_type})")
+    print(
+        f"collect_demos ({env.task}, {params.reward_type}): {m['pid_successes']}/{m['goals_tried']} goals flown "
+        f"successfully by the demonstrator, length {m['length_mean']:.0f} ± {m['length_std']:.0f}, "
         f"{m['steps_per_s']:.0f} steps/s -> {out}"
     )
     return m

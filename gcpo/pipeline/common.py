@@ -27,6 +27,28 @@ EVAL_METHODS: tuple[str, ...] = ("bc", "gcpo", "gcpo_no_curriculum", "gcpo_no_pr
 """every method the ``evaluate`` stage evaluates and the report tabulates"""
 
 
+def goal_bounds(env: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The box of the task's desired goals ``(low, high)``: the F-16's goal space, or a task's goal axes."""
+    if env.is_vvc:
+        from gcpo.envs import get_goal_space
+
+        space = get_goal_space(env.goal_space)
+        return space.low_array, space.high_array
+    from gcpo.tasks import goal_axes
+
+    axes = goal_axes(env.task)
+    return np.array([a[2] for a in axes]), np.array([a[3] for a in axes])
+
+
+def goal_plot_axes(env: Any):
+    """What the figures take for the goals' axes: the F-16's goal-space name, or a task's axes."""
+    if env.is_vvc:
+        return env.goal_space
+    from gcpo.tasks import goal_axes
+
+    return goal_axes(env.task)
+
+
 def stage_seed(stage: str, replicate: int) -> int:
     """The seed of ``stage`` for replicate seed ``replicate`` (one seed per stage, from params)."""
     return int(replicate) * 1000 + STAGE_OFFSETS.get(stage, 0)

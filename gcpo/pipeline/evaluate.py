@@ -12,7 +12,7 @@ import numpy as np
 
 from gcpo.config import ComputeParams, EnvParams, EvaluateParams
 from gcpo.files import write_csv, write_json
-from gcpo.pipeline.common import flat_summary, run_replicates
+from gcpo.pipeline.common import flat_summary, goal_plot_axes, run_replicates
 
 ACTOR_FILES: dict[str, str] = {
     "bc": "policy.pt",
@@ -43,8 +43,14 @@ def load_actor(method: str, model_dir: str | Path):
 
 
 def evaluation_goals(p: EvaluateParams, env: EnvParams) -> np.ndarray:
-    """The fixed, seeded evaluation goals (uniform on the desired space)."""
+    """The fixed, seeded evaluation goals (uniform on the desired space; a task's: its own
+    desired-goal draw)."""
     from gcpo.envs import get_goal_space
+
+    if not env.is_vvc:
+        from gcpo.tasks import sample_task_goals
+
+        return sample_task_goals(env.env_kwargs(), np.random.default_rng(p.seed), p.n_goals)
 
     return get_goal_space(env.goal_space).sample(np.random.default_rng(p.seed), p.n_goals)
 
@@ -58,6 +64,8 @@ def evaluate(*, method: str, model_dir: str, p: EvaluateParams, env: EnvParams, 
     torch.set_num_threads(1)
     goals = evaluation_goals(p, env)
     t0 = time.perf_counter()
+    if not env.is_vvc:
+        return _evaluate_task(method=method, model_dir=model_dir, p=p, env=env, replicate=replicate, goals=goals)
     res = evaluate_policy_on_goals(
         load_actor(method, model_dir), goals, env_kwargs=env.env_kwargs(), n_envs=p.n_envs, record_actions=True
     )
@@ -80,6 +88,40 @@ def evaluate(*, method: str, model_dir: str, p: EvaluateParams, env: EnvParams, 
     return {"metrics": metrics, "achieved": achieved, "goals": goals, "success": succ}
 
 
+def _evaluate_task(*, method: str, model_dir: str, p: EvaluateParams, env: EnvParams, replicate: int,
+                   goals: np.ndarray) -> dict[str, Any]:
+    """:func:`evaluate` on a task of :mod:`gcpo.tasks`: each goal flown once under the task's
+    reward (``env.reward_type``), goal ``i`` from ``reset(seed=evaluate.seed + i)``; success is the
+    env's own, and ``success_rate_mr`` or ``success_rate_nmr`` (the reward's) holds its rate."""
+    from gcpo.rl.task_evaluation import TaskEvaluator
+
+    t0 = time.perf_counter()
+    actor = load_actor(method, model_dir)
+    evaluator = TaskEvaluator(env_kwargs=env.env_kwargs())
+    try:
+        if method == "sac_her_mega":  # SAC sees the task env's own HER view of the observation
+            from gcpo.baselines import SACHERPolicy
+
+            actor = SACHERPolicy(actor.model, view=evaluator.env.her_observation)
+        res = evaluator.evaluate(actor, goals, seed=p.seed)
+    finally:
+        evaluator.close()
+    ok = res.success
+    metrics = {
+        "method": method,
+        "seed": replicate,
+        "task": env.task,
+        "reward_type": env.reward_type,
+        "n_goals": int(len(goals)),
+        f"success_rate_{env.reward_type.lower()}": float(ok.mean()),
+        "mean_length": float(res.length[ok].mean()) if ok.any() else None,
+        "std_length": float(res.length[ok].std()) if ok.any() else None,
+        "mean_final_distance": float(res.final_distance.mean()),
+        "time_s": round(time.perf_counter() - t0, 1),
+    }
+    return {"metrics": metrics, "achieved": res.final_achieved[ok], "goals": goals, "success": ok}
+
+
 def run(*, method: str, model_dirs: Sequence[Path], p: EvaluateParams, env: EnvParams, seeds: Sequence[int],
         metrics: str, plots: str, compute: ComputeParams | None = None) -> None:
     """The stage: ``method``'s actor of each seed (in ``model_dirs``, in the order of ``seeds``)
@@ -90,11 +132,13 @@ def run(*, method: str, model_dirs: Sequence[Path], p: EvaluateParams, env: EnvP
 
     jobs = [dict(method=method, model_dir=str(d), p=p, env=env, replicate=s) for s, d in zip(seeds, model_dirs)]
     results = run_replicates(evaluate, jobs, compute=compute)
+    axes = goal_plot_axes(env)
+    cols = ["v", "mu", "chi"] if env.is_vvc else [a[0] for a in axes]
     rows = [
-        {"seed": res["metrics"]["seed"], "v": g[0], "mu": g[1], "chi": g[2]}
+        {"seed": res["metrics"]["seed"], **{c: g[j] for j, c in enumerate(cols)}}
         for res in results
         for g in res["achieved"]
     ]
-    write_csv(Path(plots) / "achieved.csv", rows, ["seed", "v", "mu", "chi"])
-    plot_achieved_goals(results, Path(plots) / "achieved_goals.png", env.goal_space, title=method)
+    write_csv(Path(plots) / "achieved.csv", rows, ["seed", *cols])
+    plot_achieved_goals(results, Path(plots) / "achieved_goals.png", axes, title=method)
     write_json(metrics, flat_summary([res["metrics"] for res in results], method=method))

@@ -17,11 +17,18 @@ from gcpo.files import atomic_write, zip_entry
 
 def policy_spaces(env: EnvParams):
     """The observation (19 encoded features, 11 more per earlier state with ``env.frame_stack``)
-    and action spaces of every policy."""
+    and action spaces of every policy; on a task of :mod:`gcpo.tasks`, its encoding's features and
+    its actions in [-1, 1]."""
     from gcpo.envs import n_features
     from gcpo.envs.props import ACTION_HIGH, ACTION_LOW
     from gymnasium import spaces
 
+    if not env.is_vvc:
+        from gcpo.tasks import task_class
+
+        cls = task_class(env.task)
+        obs = spaces.Box(-np.inf, np.inf, shape=(int(cls.n_policy_features),), dtype=np.float32)
+        return obs, spaces.Box(-1.0, 1.0, shape=(int(cls.action_dim),), dtype=np.float32)
     obs = spaces.Box(-np.inf, np.inf, shape=(n_features(env.frame_stack),), dtype=np.float32)
     act = spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32)
     return obs, act

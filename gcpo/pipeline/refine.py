@@ -66,7 +66,7 @@ def refine_key(d0: DemoSet, refine: RefineParams, collect: CollectParams, env: E
         "d0": d0.content_hash(),
         "refine": outcome_dict(refine, "refine_demos"),
         "collect": outcome_dict(collect, "collect_demos"),
-        "env": {k: v for k, v in to_dict(env).items() if k != "frame_stack"},  # refinement never stacks
+        "env": {k: v for k, v in to_dict(env).items() if k not in ("frame_stack", "task")},  # the F-16's; never stacks
         "version": 2,
     }
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
@@ -205,15 +205,22 @@ def run(
 ) -> None:
     """The stage: D^1..D^K refined from ``d0`` (work in progress under
     ``cache/<refine_key>``), each written as ``out/d{k}`` with ``out/index.json``; per-set
-    metrics into ``metrics``, ``iterations.csv`` / ``iterations.png`` into ``plots``."""
+    metrics into ``metrics``, ``iterations.csv`` / ``iterations.png`` into ``plots``. On a task of
+    :mod:`gcpo.tasks` no iteration runs: ``out`` holds an index of no sets, the metrics D^0's row."""
     from gcpo.figures import plot_refinement
 
-    n_grid = len(make_grid(collect_params.grid))
-    work = Path(cache) / refine_key(d0, refine, collect_params, env)
-    results = refine_demos(
-        d0, refine=refine, collect_params=collect_params, env=env, work_dir=work, progress=progress, log=log,
-        compute=compute,
-    )
+    if env.is_vvc:
+        n_grid = len(make_grid(collect_params.grid))
+        work = Path(cache) / refine_key(d0, refine, collect_params, env)
+        results = refine_demos(
+            d0, refine=refine, collect_params=collect_params, env=env, work_dir=work, progress=progress, log=log,
+            compute=compute,
+        )
+    else:  # IRPO refines the F-16's grid demonstrations; a task's D^0 passes through (pretrain_bc.demos 0)
+        log(f"refine_demos: env.task = {env.task!r}: IRPO refines the F-16's demonstrations only; D^0 passes "
+            "through, no refined set")
+        refine = dataclasses.replace(refine, iterations=0)
+        n_grid, results = len(d0.tried_goal), []
     with staged_dir(out) as tmp:
         for r in results:
             r.demos.save(tmp / f"d{r.k}")

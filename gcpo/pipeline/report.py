@@ -127,8 +127,9 @@ def ordering_checks(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, floa
     return lines
 
 
-def results_table(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]]]) -> str:
-    """A markdown table shaped like the paper's Table 2, with the paper's numbers beside ours."""
+def results_table(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]]], paper_column: bool = True) -> str:
+    """A markdown table shaped like the paper's Table 2, with the paper's numbers beside ours
+    (``paper_column`` False: dashes, for a task whose paper figures are Table 7's)."""
     demos_sets = sorted({d for (_, d) in agg})
     head = ("| demonstrations | method | NMR success % (ours) | 95 % interval | NMR success % (paper) | MR success % "
             "| I_l (steps) | I_s | seeds |")  # fmt: skip
@@ -138,7 +139,7 @@ def results_table(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]
             if (m, d) not in agg:
                 continue
             a = agg[(m, d)]
-            paper = PAPER_TABLE2_NMR.get(m, {}).get(d)
+            paper = PAPER_TABLE2_NMR.get(m, {}).get(d) if paper_column else None
             lines.append(
                 f"| D_E^{d} | {METHOD_LABELS[m]} | {fmt(a['success_rate_nmr'])} | {fmt_ci(a.get('ci_nmr'))} | "
                 f"{fmt(paper) if paper else '–'} | "
@@ -189,6 +190,21 @@ def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds:
         else:
             dst.unlink(missing_ok=True)
     n_goals = rows[0]["n_goals"] if rows else 0
+    tail = [*([*ablation_sections(runs, METHOD_LABELS, PAPER_TABLE2_NMR), ""] if runs else []), "## Figures", "", *links]
+    if not env.is_vvc:  # a task of gcpo.tasks: its success under its own reward; the paper's figures are Table 7's
+        text = [
+            "# Results",
+            "",
+            f"Task **{env.task}**, reward **{env.reward_type}** (T_max {env.max_episode_steps}); every method evaluated "
+            f"by `stages/evaluate.py` on the same {n_goals} seeded goals of the task, success under its "
+            f"{env.reward_type} (the other reward's column is empty); mean ± std over seeds {seeds}; demonstrations "
+            "D_E^0. The paper's figures for this task are its Table 7 (below, with the experiments of every task).",
+            "",
+            results_table(agg, paper_column=False),
+            "",
+        ]
+        _write(out_path, text, tail, 6)
+        return
     text = [
         "# Results",
         "",
@@ -209,11 +225,12 @@ def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds:
         "evaluation goals (`gcpo.quality.success_interval`); two methods are ranked only when their "
         "intervals separate.",
         "",
-        *([*ablation_sections(runs, METHOD_LABELS, PAPER_TABLE2_NMR), ""] if runs else []),
-        "## Figures",
-        "",
-        *links,
     ]
-    body = "\n".join(text) + "\n"
+    _write(out_path, text, tail, 12)
+
+
+def _write(out_path: Path, head: list[str], tail: list[str], shown: int) -> None:
+    """The report ``head + tail`` written atomically; its first ``shown`` lines printed."""
+    body = "\n".join([*head, *tail]) + "\n"
     atomic_write(out_path, lambda tmp: tmp.write_text(body))
-    print("\n".join(text[:12]))
+    print("\n".join(head[:shown]))

@@ -13,7 +13,8 @@ import numpy as np
 from gcpo.config import ComputeParams, CurriculumParams, EnvParams, ParamsError, TrainParams
 from gcpo.files import InputError, staged_dir, write_json
 from gcpo.pipeline.common import (
-    TRAIN_VARIANTS, env_workers, flat_summary, run_replicates, stage_seed, without_wall_clock,
+    TRAIN_VARIANTS, env_workers, flat_summary, goal_bounds, goal_plot_axes, run_replicates, stage_seed,
+    without_wall_clock,
 )
 from gcpo.pipeline.models import build_kl_ppo, save_policy
 
@@ -21,11 +22,10 @@ from gcpo.pipeline.models import build_kl_ppo, save_policy
 def make_curriculum(c: CurriculumParams, env: EnvParams, seed: int, expert_goals: np.ndarray | None):
     """The :class:`gcpo.curriculum.Curriculum` of section ``c`` on the task's goal space."""
     from gcpo.curriculum import Curriculum, make_sampler
-    from gcpo.envs import get_goal_space
 
-    space = get_goal_space(env.goal_space)
+    low, high = goal_bounds(env)
     sampler = make_sampler(
-        c.sampler, low=space.low_array, high=space.high_array, rng=np.random.default_rng(seed),
+        c.sampler, low=low, high=high, rng=np.random.default_rng(seed),
         n_components=c.n_components, min_goals=c.min_goals, n_candidates=c.n_candidates, reg_covar=c.reg_covar,
         expert_goals=expert_goals if c.sampler == "expert" else None, candidates=c.candidates,
     )
@@ -70,6 +70,7 @@ def gcpo_model(
     ``(model, callback, params)``, ``params`` being ``p`` after the variant's changes; close
     ``model.env`` when done."""
     from gcpo.rl import CurriculumCallback, KLRegularizedPPO
+    from gcpo.rl.curriculum_callback import TaskCurriculumCallback
 
     p = variant_params(variant, p)
     seed = stage_seed(stage, replicate)
@@ -84,7 +85,7 @@ def gcpo_model(
         model.calibrate_sde(p.ppo.log_std)
         model.set_reference_policy(model.policy)
     curriculum = make_curriculum(p.curriculum, env, seed + 1, expert_goals)
-    cb = CurriculumCallback(
+    cb = (CurriculumCallback if env.is_vvc else TaskCurriculumCallback)(
         curriculum=curriculum, env_kwargs=env.env_kwargs(), eval_freq=p.curriculum.eval_freq,
         n_eval_goals=p.curriculum.n_eval_goals, seed=seed + 2, n_eval_envs=8,
     )
@@ -115,6 +116,8 @@ def train_gcpo(
         cb.evaluate_and_update()  # the final evaluation (it installs its goals in the training envs too)
     finally:
         model.env.close()  # stops the env workers
+        if hasattr(cb, "close"):  # a task's evaluation env
+            cb.close()
     h = cb.history[-1]
     best.offer(float(h["eval_success_rate"]), model.policy)
     save_policy(model.policy, out / "final_policy.pt")
@@ -155,5 +158,5 @@ def run(
             for s, d in zip(seeds, init_dirs)
         ]
         results = run_replicates(train_gcpo, jobs, compute=compute)
-    training_figures([res["history"] for res in results], Path(plots), env.goal_space, title=variant)
+    training_figures([res["history"] for res in results], Path(plots), goal_plot_axes(env), title=variant)
     write_json(metrics, flat_summary([res["metrics"] for res in results], variant=variant))

@@ -232,5 +232,7 @@ class TaskCurriculumCallback(CurriculumCallback):
         ok = result.success
         return ok, ok, ok, result.length, self._recorded(result)
 
-    def _on_training_end(self) -> None:
+    def close(self) -> None:
+        """Close the evaluation env (an evaluation after ``learn``, as ``train_gcpo``'s final one,
+        runs before this; the env is not closed when training ends)."""
         self._task_evaluator.close()

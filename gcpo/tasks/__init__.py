@@ -31,7 +31,10 @@ import gymnasium as gym
 TASKS: tuple[str, ...] = ("vvc", "reach", "pointmaze")
 """the task names: ``vvc`` (the F-16, :mod:`gcpo.envs`) and the two of this package"""
 
-__all__ = ["TASKS", "make_demonstrator", "make_goal_env", "missing_extra", "task_of"]
+__all__ = [
+    "TASKS", "goal_axes", "make_demonstrator", "make_goal_env", "missing_extra", "sample_task_goals", "task_class",
+    "task_of",
+]
 
 
 def task_of(env_kwargs: Mapping[str, Any]) -> str:
@@ -60,6 +63,45 @@ def make_goal_env(env_kwargs: Mapping[str, Any]) -> gym.Env:
     from gcpo.envs.vvc_env import VelocityVectorControlEnv
 
     return VelocityVectorControlEnv(**kw)
+
+
+def task_class(task: str) -> type:
+    """The env class of a task of this package (its ``goal_dim``, ``action_dim`` and
+    ``n_policy_features`` without starting its simulator)."""
+    if task == "reach":
+        from gcpo.tasks.reach import ReachGoalEnv
+
+        return ReachGoalEnv
+    if task == "pointmaze":
+        from gcpo.tasks.pointmaze import PointMazeGoalEnv
+
+        return PointMazeGoalEnv
+    raise ValueError(f"task={task!r}; allowed: 'reach' or 'pointmaze' (the F-16 is gcpo.envs')")
+
+
+def goal_axes(task: str) -> list[tuple[str, str, float, float]]:
+    """The goal's axes of a task of this package, for tables and figures: ``(column, label, low,
+    high)`` per coordinate (metres; the desired goals lie in ``[low, high]``)."""
+    if task == "reach":
+        from gcpo.tasks.reach import GOAL_HIGH, GOAL_LOW
+
+        lo, hi = GOAL_LOW, GOAL_HIGH
+    elif task == "pointmaze":
+        from gcpo.tasks.pointmaze import goal_bounds
+
+        lo, hi = goal_bounds()
+    else:
+        raise ValueError(f"task={task!r}; allowed: 'reach' or 'pointmaze' (the F-16's axes are gcpo.envs')")
+    return [(c, f"{c} [m]", float(a), float(b)) for c, a, b in zip("xyz", lo, hi)]
+
+
+def sample_task_goals(env_kwargs: Mapping[str, Any], rng: Any, n: int) -> Any:
+    """``n`` goals of the task's desired distribution (its env's ``sample_desired_goals``)."""
+    env = make_goal_env(env_kwargs)
+    try:
+        return env.sample_desired_goals(rng, n)
+    finally:
+        env.close()
 
 
 def missing_extra(package: str, error: ImportError) -> ImportError:

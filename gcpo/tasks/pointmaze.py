@@ -65,6 +65,13 @@ GOAL_CELLS: tuple[tuple[int, int], ...] = tuple(
 )
 
 
+def goal_bounds() -> tuple[np.ndarray, np.ndarray]:
+    """The box of the free cells' centres ``(low, high)`` (x, y) [m]: where the goals lie."""
+    rows, cols = len(MAZE_MAP), len(MAZE_MAP[0])
+    low = np.array([-cols / 2.0 + 1.0, -rows / 2.0 + 1.0])
+    return low, -low
+
+
 def cell_xy(cell: tuple[int, int]) -> np.ndarray:
     """The centre ``(x, y)`` of maze cell ``(row, col)`` (the env's convention, cells 1 m wide)."""
     rows, cols = len(MAZE_MAP), len(MAZE_MAP[0])
@@ -183,9 +190,7 @@ class PointMazeGoalEnv(TaskEnv):
                 "desired_goal": spaces.Box(-np.inf, np.inf, shape=(2,), dtype=np.float64),
             }
         )
-        rows, cols = len(MAZE_MAP), len(MAZE_MAP[0])
-        self.goal_low = np.array([-cols / 2.0 + 1.0, -rows / 2.0 + 1.0])
-        self.goal_high = -self.goal_low
+        self.goal_low, self.goal_high = goal_bounds()
         self._phase = 0
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

@@ -155,6 +155,7 @@ def _params(tmp_path: Path, **override) -> Path:
         "max_episode_steps": 400,
         "grid": {"v": [180, 220, 40], "mu": [-10, 10, 10], "chi": [10, 20, 10]},
         "mirror": True,
+        "task_goals": 1000,
         "n_workers": 1,
         "chunk_size": 4,
     }
@@ -164,7 +165,7 @@ def _params(tmp_path: Path, **override) -> Path:
         else:
             section[k] = v
     p = tmp_path / "params.yaml"
-    env = {"goal_space": "easy", "reward_type": "NMR", "delta": 0.058, "n_r": 10, "max_episode_steps": 400, "gamma": 0.995, "frame_stack": 1}
+    env = {"task": "vvc", "goal_space": "easy", "reward_type": "NMR", "delta": 0.058, "n_r": 10, "max_episode_steps": 400, "gamma": 0.995, "frame_stack": 1}
     compute = {"backend": "local", "address": None, "cpus_per_task": 1, "env_workers": 1}
     p.write_text(yaml.safe_dump({"env": env, "collect_demos": section, "compute": compute}))
     return p

@@ -129,5 +129,8 @@ def test_gcpo_self_curriculum_on_pointmaze():
     assert 0.0 <= cb.history[-1]["behaviour_goal_difficulty"] <= 1.0
     # the training envs' resets took their goals from the curriculum's queue
     assert cb.queue.dealt > 0 and sum(h["goals_dealt"] for h in cb.history) > 0
+    cb.evaluate_and_update()  # after learn, as train_gcpo's final evaluation
+    assert len(cb.history) == 4
+    cb.close()
     venv.close()
     env.close()
