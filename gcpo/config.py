@@ -270,9 +270,9 @@ DEMONSTRATOR_NAMES: tuple[str, ...] = DEMONSTRATORS
 :data:`gcpo.curriculum.samplers.SAMPLER_NAMES`)"""
 LR_SCHEDULES = ("constant", "linear")
 MAX_EPISODE_STEPS = 100_000
+"""the largest episode cap accepted (the reference's demonstrations use 1200)"""
 TASK_NAMES: tuple[str, ...] = ("vvc", "reach", "pointmaze")
 """``env.task``'s choices (:data:`gcpo.tasks.TASKS`, named here so that reading params imports no simulator)"""
-"""the largest episode cap accepted (the reference's demonstrations use 1200)"""
 MAX_FRAME_STACK = 32
 """the most states the policy may see (its input grows by 11 features per state)"""
 SECTION_NAMES = (
