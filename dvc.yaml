@@ -20,7 +20,13 @@ stages:
       - gcpo/compute.py
       - gcpo/config.py
       - gcpo/curriculum
-      - gcpo/demos
+      - gcpo/demos/__init__.py
+      - gcpo/demos/collect.py
+      - gcpo/demos/dataset.py
+      - gcpo/demos/mirror.py
+      - gcpo/demos/pid.py
+      - gcpo/demos/rollout.py
+      - gcpo/demos/tasks.py
       - gcpo/determinism.py
       - gcpo/envs
       - gcpo/figures.py

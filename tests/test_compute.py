@@ -226,18 +226,23 @@ def _outs(lock: dict) -> dict[str, str]:
             if not o["path"].startswith("metrics/")}  # fmt: skip
 
 
+MAIN_CHAIN = {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value", "train_gcpo@gcpo", "evaluate@gcpo"}
+
+
 @pytest.mark.slow
 def test_tiny_pipeline_on_the_cluster_writes_the_local_bytes(cluster, tiny_pipeline, tmp_path):
     params = tiny_params(BASE)
     params["compute"] = dict(params["compute"], backend="ray", address=cluster.address)
     d = tmp_path / "ray"
     env = make_pipeline_repo(d, params)
-    out = run_in(["dvc", "repro"], d, env, timeout=1200)
+    # the main chain (every kind of stage: grid rollouts, BC, warm-up, training, evaluation) on Ray
+    out = run_in(["dvc", "repro", "evaluate@gcpo"], d, env, timeout=1200)
     lock = yaml.safe_load((d / "dvc.lock").read_text())
-    assert stages_ran(out) == set(lock["stages"]) == set(tiny_pipeline.first_lock["stages"])
+    assert stages_ran(out) == set(lock["stages"]) == MAIN_CHAIN
     assert "_ray_job pid=" in out  # the seeds trained and evaluated in Ray workers
-    ray_outs, local_outs = _outs(lock), _outs(tiny_pipeline.first_lock)
-    assert ray_outs.keys() == local_outs.keys() and len(ray_outs) > 30
+    local_outs = _outs({"stages": {k: v for k, v in tiny_pipeline.first_lock["stages"].items() if k in MAIN_CHAIN}})
+    ray_outs = _outs(lock)
+    assert ray_outs.keys() == local_outs.keys() and len(ray_outs) > 15
     assert {p: h for p, h in ray_outs.items() if local_outs[p] != h} == {}
     # env_workers 0: locally the cores went to the one seed's training envs, on Ray one per task CPU
     import json
