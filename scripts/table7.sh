@@ -4,6 +4,11 @@
 #
 #   scripts/table7.sh [--queue] [TASK_RT ...]     (TASK_RT: reach-MR reach-NMR pointmaze-MR pointmaze-NMR)
 #
+# The demonstrations are the paper's: flown for the Markovian goal (Minari's PointMaze data, the
+# proportional controller on Reach) under both rewards, so that under NMR the policy learns the
+# path condition from the reward, not from the demonstrations. DEMOS=same flies them under the
+# run's own reward instead (the experiment is then named t7-<task>-<reward>-<reward>demos).
+#
 # Without --queue each experiment runs now, one after the other, in this workspace (params.yaml is
 # restored from git before each); with --queue they are queued (start them with `dvc queue start`).
 # Afterwards: `dvc exp show --json > exps.json && python -m gcpo.experiments collect --json exps.json`
@@ -39,9 +44,11 @@ for run in "${RUNS[@]}"; do
     *) echo "error: $run: allowed: reach-MR reach-NMR pointmaze-MR pointmaze-NMR" >&2; exit 2 ;;
   esac
   case "$rt" in MR|NMR) ;; *) echo "error: $run: the reward is MR or NMR" >&2; exit 2 ;; esac
+  demos=MR name="t7-$task-${rt,,}"
+  if [[ "${DEMOS:-MR}" == same ]]; then demos=$rt; [[ $rt == MR ]] || name="$name-${rt,,}demos"; fi
   [[ ${#QUEUE[@]} -gt 0 ]] || git checkout -- params.yaml
-  echo "== t7-$task-${rt,,}"
-  dvc exp run "${QUEUE[@]}" -n "t7-$task-${rt,,}" "${COMMON[@]}" "${TASK[@]}" -S env.reward_type="$rt" \
-    -S collect_demos.reward_type="$rt" "${EXTRA_ARGS[@]}" "${TARGETS[@]}"
+  echo "== $name"
+  dvc exp run "${QUEUE[@]}" -n "$name" "${COMMON[@]}" "${TASK[@]}" -S env.reward_type="$rt" \
+    -S collect_demos.reward_type="$demos" "${EXTRA_ARGS[@]}" "${TARGETS[@]}"
 done
 [[ ${#QUEUE[@]} -gt 0 ]] || git checkout -- params.yaml

@@ -415,13 +415,14 @@ TABLE7_METHODS = ("sac_her_mega", "bc", "gcpo")
 TASK_LABELS = {"reach": "Reach", "pointmaze": "PointMaze"}
 
 
-def task_run(runs: Sequence[Run], task: str, reward_type: str) -> Run | None:
-    """The first run on ``task`` (``env.task``) under ``reward_type`` that evaluated GCPO. A task's
-    run changes the budgets that fit its simulator's speed, so any other change is allowed; the
-    table says which budgets each cell had."""
+def task_run(runs: Sequence[Run], task: str, reward_type: str, demos: str = "MR") -> Run | None:
+    """The first run on ``task`` (``env.task``) under ``reward_type`` whose demonstrations flew
+    under ``demos`` (``collect_demos.reward_type``; the paper's are the Markovian goal's under both
+    rewards) and that evaluated GCPO. A task's run changes the budgets that fit its simulator's
+    speed, so any other change is allowed; the table says which budgets each cell had."""
     for r in runs:
         if (r.params.get("env.task") == task and r.params.get("env.reward_type") == reward_type
-                and "metrics/evaluate/gcpo.json" in r.metrics):
+                and r.params.get("collect_demos.reward_type") == demos and "metrics/evaluate/gcpo.json" in r.metrics):
             return r
     return None
 
@@ -452,6 +453,11 @@ def table7_section(runs: Sequence[Run]) -> list[str]:
             paper = PAPER_TABLE7[(task, rt)]
             cells = [_task_cell(run, m, rt, paper[m]) for m in TABLE7_METHODS]
             rows.append(f"| {TASK_LABELS[task]} | {rt} | " + " | ".join(cells) + f" | {_budget(run)} |")
+            if rt == "NMR" and (extra := task_run(runs, task, rt, demos="NMR")) is not None:
+                used.append(extra)  # an ablation: demonstrations that show the path condition
+                cells = [_task_cell(extra, m, rt, paper[m]) for m in TABLE7_METHODS]
+                rows.append(f"| {TASK_LABELS[task]} | NMR, NMR demonstrations | " + " | ".join(cells)
+                            + f" | {_budget(extra)} |")
             key = f"success_rate_{rt.lower()}"
             g = seed_stat(run, "gcpo", key) if run is not None else None
             sac = seed_stat(run, "sac_her_mega", key) if run is not None else None
@@ -470,7 +476,10 @@ def table7_section(runs: Sequence[Run]) -> list[str]:
         "## Table 7: Reach and PointMaze",
         "",
         "Success % under each task's own reward, ours (paper); the paper: 5 seeds, its budgets. A row comes from a "
-        "run with `env.task` and `env.reward_type` set (README, \"Other tasks\"); its budgets are in the last column.",
+        "run with `env.task` and `env.reward_type` set (`scripts/table7.sh`); its budgets are in the last column. "
+        "As the paper's, the demonstrations fly to the goal (`collect_demos.reward_type` MR) under both rewards, so "
+        "under NMR the path condition is learnt from the reward; a row \"NMR, NMR demonstrations\" (`DEMOS=same`) "
+        "has demonstrations that meet it.",
         "",
         "| Task | Reward | SAC + HER + MEGA | BC | GCPO | our budget |",
         "|---|---|---|---|---|---|",
