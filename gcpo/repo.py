@@ -70,7 +70,7 @@ TINY: dict[str, Any] = {
 TASK_TINY: dict[str, dict[str, Any]] = {
     task: {
         "env": {"task": task, "max_episode_steps": t_max},
-        "collect_demos": {"task_goals": 12, "max_episode_steps": t_max},
+        "collect_demos": {"task_goals": 12, "max_episode_steps": t_max, "reward_type": "MR"},  # the paper's demos
         "pretrain_bc": {"demos": 0, "eval_goals": 4},
         "evaluate": {"n_goals": 6},
     }
