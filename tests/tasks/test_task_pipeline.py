@@ -23,6 +23,7 @@ WIDTHS = {"reach": (6, 3, 3), "pointmaze": (4, 2, 2)}  # observation, goal, acti
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # about 2 minutes on 2 idle cores; a loaded machine takes several times that
 @pytest.mark.parametrize("task", ["reach", "pointmaze"])
 def test_the_pipeline_runs_on_the_task(task, tmp_path):
     params = override(tiny_params(yaml.safe_load((PROJECT / "params.yaml").read_text())), TASK_TINY[task])
