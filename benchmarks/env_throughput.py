@@ -84,17 +84,12 @@ def _timed(fn) -> float:
     return time.perf_counter() - t
 
 
-class EnvRun:
-    """The env on random actions (uniform in the action box), resetting when an episode ends."""
+class RandomStepper:
+    """An env on pre-drawn random actions, resetting when an episode ends; ``batch`` steps between
+    clock reads."""
 
-    def __init__(self, seed: int = 0) -> None:
-        from gcpo.envs import VelocityVectorControlEnv
-
-        self.env = VelocityVectorControlEnv("hard", "NMR")
-        rng = np.random.default_rng(seed)
-        self.actions = rng.uniform(self.env.action_space.low, self.env.action_space.high, size=(100_000, 4)).astype(
-            np.float32
-        )
+    def __init__(self, env, actions: np.ndarray, seed: int = 0, batch: int = 200) -> None:
+        self.env, self.actions, self.batch = env, actions, batch
         self.env.reset(seed=seed)
         self.k = 0
         self.episodes = 0
@@ -105,7 +100,7 @@ class EnvRun:
         n = 0
         t0 = time.perf_counter()
         while time.perf_counter() - t0 < seconds:
-            for _ in range(200):
+            for _ in range(self.batch):
                 _, _, term, trunc, _ = env.step(acts[self.k % len(acts)])
                 self.k += 1
                 n += 1
@@ -113,6 +108,18 @@ class EnvRun:
                     env.reset()
                     self.episodes += 1
         return n, time.perf_counter() - t0
+
+
+class EnvRun(RandomStepper):
+    """The env on random actions (uniform in the action box), resetting when an episode ends."""
+
+    def __init__(self, seed: int = 0) -> None:
+        from gcpo.envs import VelocityVectorControlEnv
+
+        env = VelocityVectorControlEnv("hard", "NMR")
+        rng = np.random.default_rng(seed)
+        actions = rng.uniform(env.action_space.low, env.action_space.high, size=(100_000, 4)).astype(np.float32)
+        super().__init__(env, actions, seed)
 
 
 def env_rate(seconds: float, seed: int = 0) -> tuple[float, int]:

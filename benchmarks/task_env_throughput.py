@@ -19,32 +19,13 @@ import time
 
 import numpy as np
 import record
+from env_throughput import RandomStepper
 
 
-class Stepper:
-    """Random actions on an env (its ``step`` and ``reset``), resetting when an episode ends."""
-
-    def __init__(self, env, n_act: int, seed: int) -> None:
-        self.env = env
-        self.actions = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(50_000, n_act)).astype(np.float32)
-        self.env.reset(seed=seed)
-        self.k = 0
-        self.episodes = 0
-
-    def run_for(self, seconds: float) -> tuple[int, float]:
-        """(agent steps, seconds) of about ``seconds`` of steps, resets included."""
-        env, acts = self.env, self.actions
-        n = 0
-        t0 = time.perf_counter()
-        while time.perf_counter() - t0 < seconds:
-            for _ in range(50):
-                _, _, term, trunc, _ = env.step(acts[self.k % len(acts)])
-                self.k += 1
-                n += 1
-                if term or trunc:
-                    env.reset()
-                    self.episodes += 1
-        return n, time.perf_counter() - t0
+def stepper(env, n_act: int, seed: int) -> RandomStepper:
+    """Random actions uniform in [-1, 1] on ``env`` (50 steps between clock reads)."""
+    actions = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(50_000, n_act)).astype(np.float32)
+    return RandomStepper(env, actions, seed, batch=50)
 
 
 class Capped:
@@ -70,7 +51,7 @@ def measure(task: str, seconds: float, rounds: int) -> dict:
     ours = make_goal_env({"task": task, "reward_type": "NMR", "max_episode_steps": t_max})
     other = make_goal_env({"task": task, "reward_type": "NMR", "max_episode_steps": t_max})
     wrapped = Capped(other._env, t_max)  # the simulator env gcpo's wraps (a second instance)
-    a, b = Stepper(ours, ours.action_dim, 0), Stepper(wrapped, ours.action_dim, 0)
+    a, b = stepper(ours, ours.action_dim, 0), stepper(wrapped, ours.action_dim, 0)
     a.run_for(0.2), b.run_for(0.2)  # warm up
     slice_s = seconds / rounds
     an = at = bn = bt = 0.0
