@@ -6,6 +6,20 @@ import pytest
 
 os.environ.setdefault("DVC_NO_ANALYTICS", "1")
 
+TINY_PIPELINE_GROUP = "tiny_pipeline"
+"""the pytest-xdist group of the tests that share the session's tiny pipeline (and the Ray
+cluster): one worker runs them all, so the pipeline is reproduced once"""
+
+
+def pytest_collection_modifyitems(config, items):
+    """Longest first, so that ``pytest -n 2`` starts the long runs on every worker at once and the
+    fast tests fill in behind them: the tiny pipeline's group, then the modules with slow tests,
+    then the rest. The sort is stable and by module, so a module's tests stay together and in
+    their order (its module-scoped fixtures are set up once per worker)."""
+    grouped = {it.module.__name__ for it in items if any(m.args == (TINY_PIPELINE_GROUP,) for m in it.iter_markers("xdist_group"))}
+    slow = {it.module.__name__ for it in items if it.get_closest_marker("slow")}
+    items.sort(key=lambda it: (it.module.__name__ not in grouped, it.module.__name__ not in slow))
+
 
 @pytest.fixture(scope="session", autouse=True)
 def _torch_single_thread():

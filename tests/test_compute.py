@@ -31,6 +31,9 @@ from gcpo.determinism import PINNED_ISA, cpu_isa_report
 from gcpo.pipeline.common import stage_seed
 from gcpo.repo import PROJECT as ROOT, make_pipeline_repo, run_in, stages_ran, tiny_params
 
+# one pytest-xdist worker runs every test of the session's tiny pipeline (tests/conftest.py)
+pytestmark = pytest.mark.xdist_group("tiny_pipeline")
+
 BASE = yaml.safe_load((ROOT / "params.yaml").read_text())
 LOCAL = ComputeParams(backend="local", address=None, cpus_per_task=1, env_workers=1)
 SPEC = ("pid", "classic")

@@ -12,6 +12,9 @@ import yaml
 
 from gcpo.repo import run_in, stages_ran
 
+# one pytest-xdist worker runs every test of the session's tiny pipeline (tests/conftest.py)
+pytestmark = pytest.mark.xdist_group("tiny_pipeline")
+
 
 def _run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:
     return run_in(cmd, cwd, env, timeout=1200)

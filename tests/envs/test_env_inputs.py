@@ -98,7 +98,14 @@ BAD_KWARGS = [
 ]
 
 
-@pytest.mark.parametrize("kwargs, exc, name", BAD_KWARGS, ids=[repr(k) for k, _, _ in BAD_KWARGS])
+
+def _id(kwargs: dict) -> str:
+    """the case's kwargs as its test id, the same in every process (pytest-xdist workers collect
+    the same ids): an object's repr holds its address, so that case is named by its type"""
+    return repr({k: v if type(v) is not object else "object()" for k, v in kwargs.items()})
+
+
+@pytest.mark.parametrize("kwargs, exc, name", BAD_KWARGS, ids=[_id(k) for k, _, _ in BAD_KWARGS])
 def test_bad_constructor_argument_raises(kwargs, exc, name):
     msg = _assert_raises(exc, [name, "allowed"], lambda: VelocityVectorControlEnv(**kwargs))
     (key, value), *others = kwargs.items()
