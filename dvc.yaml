@@ -393,6 +393,45 @@ stages:
         - plots/evaluate/${key}/achieved_goals.png:
             cache: false
 
+  evaluate_demonstrator:    # the demonstrator itself (collect_demos.demonstrator; a task's own) on the same goals
+    cmd: python stages/evaluate_demonstrator.py --params params.yaml --metrics metrics/evaluate/demonstrator.json --plots plots/evaluate/demonstrator
+    deps:
+      - stages/evaluate_demonstrator.py
+      - gcpo/__init__.py
+      - gcpo/baselines
+      - gcpo/compute.py
+      - gcpo/config.py
+      - gcpo/curriculum
+      - gcpo/demos/__init__.py
+      - gcpo/demos/pid.py
+      - gcpo/demos/rollout.py
+      - gcpo/determinism.py
+      - gcpo/envs
+      - gcpo/figures.py
+      - gcpo/files.py
+      - gcpo/pipeline/__init__.py
+      - gcpo/pipeline/common.py
+      - gcpo/pipeline/evaluate.py
+      - gcpo/quality.py
+      - gcpo/rl
+      - gcpo/stage_cli.py
+      - gcpo/tasks
+    params:             # not n_envs: speed only; no seeds: the demonstrator is flown once
+      - collect_demos.demonstrator
+      - evaluate.seed
+      - evaluate.n_goals
+      - env
+    metrics:
+      - metrics/evaluate/demonstrator.json:
+          cache: false
+    plots:
+      - plots/evaluate/demonstrator/achieved.csv:
+          cache: false
+          x: v
+          y: mu
+      - plots/evaluate/demonstrator/achieved_goals.png:
+          cache: false
+
   report:
     cmd: python stages/report.py --params params.yaml --metrics metrics --plots plots --demos data/demos --bc models/bc --experiments reports/experiments.json --out reports/results.md
     deps:
@@ -401,6 +440,7 @@ stages:
       - metrics/evaluate/gcpo_no_curriculum.json
       - metrics/evaluate/gcpo_no_pretrain.json
       - metrics/evaluate/sac_her_mega.json
+      - metrics/evaluate/demonstrator.json
       - data/demos/d0       # the sets' summaries (no timings, unlike metrics/refine_demos.json)
       - data/demos/refined
       - models/bc           # seed_*/metrics.json: the demonstrations BC used

@@ -506,8 +506,8 @@ def rewrite_deps(text: str, code_deps: Mapping[str, Sequence[str]], code_roots: 
             if indent == 0:
                 in_stages = stripped.startswith("stages:")
                 stage = None
-            elif in_stages and indent == 2 and stripped.endswith(":"):
-                stage = stripped[:-1].strip()
+            elif in_stages and indent == 2 and stripped.split("#", 1)[0].rstrip().endswith(":"):
+                stage = stripped.split("#", 1)[0].rstrip()[:-1].strip()  # "name:", or "name:  # a comment"
         if stage in code_deps and stripped == "deps:":
             out.append(line)
             i += 1

@@ -203,6 +203,7 @@ STAGES = {
     "train_gcpo": ["--variant", "gcpo", "--init", "{t}/warm", "--out", "{t}/out", "--metrics", "{t}/m.json", "--plots", "{t}/plots"],
     "train_sac_her_mega": ["--out", "{t}/out", "--metrics", "{t}/m.json"],
     "evaluate": ["--method", "bc", "--models", "{t}/models", "--metrics", "{t}/m.json", "--plots", "{t}/plots"],
+    "evaluate_demonstrator": ["--metrics", "{t}/m.json", "--plots", "{t}/plots"],
     "report": ["--metrics", "{t}/metrics", "--plots", "{t}/plots", "--out", "{t}/out/results.md"],
 }
 

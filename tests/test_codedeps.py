@@ -349,3 +349,12 @@ def test_a_name_that_repeats_a_module_name_is_not_a_module(tmp_path):
         "gcpo/__init__.py": "", "gcpo/x.py": "x = 1\n", "gcpo/y/__init__.py": "from .z import z\n", "gcpo/y/z.py": "",
     })  # fmt: skip
     assert got == {"stages/run.py", "gcpo/__init__.py", "gcpo/x.py", "gcpo/y/__init__.py", "gcpo/y/z.py"}
+
+
+def test_write_finds_a_stage_whose_name_line_has_a_comment():
+    text = ("stages:\n  one:\n    cmd: python stages/one.py\n    deps:\n      - stages/old.py\n"
+            "  two:    # a comment on the name line\n    cmd: python stages/two.py\n    deps:\n      - stages/old.py\n")
+    out = rewrite_deps(text, {"two": ["stages/two.py"]}, {"gcpo", "stages"})
+    assert out.splitlines()[4] == "      - stages/old.py"  # one: untouched
+    assert out.endswith("  two:    # a comment on the name line\n    cmd: python stages/two.py\n    deps:\n"
+                        "      - stages/two.py\n")

@@ -48,7 +48,12 @@ def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo, 
         ev = json.loads((d / f"metrics/evaluate/{m}.json").read_text())
         assert 0.0 <= ev["success_rate_nmr"] <= ev["success_rate_mr"] <= 1.0
     demos = yaml.safe_load((d / "params.yaml").read_text())["pretrain_bc"]["demos"]
-    assert f"| D_E^{demos} | GCPO |" in (d / "reports/results.md").read_text()  # the set BC trained on
+    report = (d / "reports/results.md").read_text()
+    assert f"| D_E^{demos} | GCPO |" in report  # the set BC trained on
+    # the demonstrator itself, flown once by the same evaluator, a row of the same table
+    pid = json.loads((d / "metrics/evaluate/demonstrator.json").read_text())
+    assert pid["demonstrator"] == "classic" and pid["seeds"] == [0] and 0.0 <= pid["success_rate_nmr"] <= 1.0
+    assert f"| D_E^{demos} | Demonstrator |" in report and "GCPO against its demonstrator" in report
     assert (d / "plots/train_gcpo/gcpo/success.png").stat().st_size > 0
     _run(["git", "add", "-A"], d, env)
     _run(["git", "commit", "-qm", "first run"], d, env)
@@ -74,7 +79,8 @@ def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo, 
     second = stages_ran(_run(["dvc", "repro"], d, env))
     assert second, "nothing re-ran"
     assert all(s.startswith(("train_gcpo", "evaluate@", "report")) for s in second), second
-    assert not second & {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value", "train_sac_her_mega", "evaluate@bc", "evaluate@sac_her_mega"}
+    assert not second & {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value", "train_sac_her_mega", "evaluate@bc",
+                          "evaluate@sac_her_mega", "evaluate_demonstrator"}
     assert "train_gcpo@gcpo" in second
     # outputs are byte-reproducible, so an evaluation re-runs exactly when its trained policy changed
     for variant in ("gcpo", "gcpo_no_curriculum"):

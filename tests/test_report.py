@@ -23,6 +23,7 @@ from gcpo.pipeline.report import (
     METHOD_LABELS,
     PAPER_TABLE2_NMR,
     aggregate,
+    demonstrator_lines,
     mean_std,
     ordering_checks,
     results_table,
@@ -75,6 +76,20 @@ def test_results_table_has_the_papers_numbers_beside_ours():
     assert "31.00 ± 1.00" in bc_line and "17.08 ± 0.57" in bc_line
     assert table.splitlines()[0].startswith("| demonstrations | method |")
     assert set(PAPER_TABLE2_NMR) == {"sac_her_mega", "bc", "gcpo_no_pretrain", "gcpo_no_curriculum", "gcpo"}
+
+
+def test_the_demonstrator_is_the_first_row_and_gcpo_is_held_against_it():
+    rows = _rows("demonstrator", [0.99], seeds=(0,)) + _rows("bc", [0.30, 0.32]) + _rows("gcpo", [0.44, 0.48])
+    agg = aggregate(rows)
+    table = results_table(agg).splitlines()
+    assert table[2].startswith("| D_E^0 | Demonstrator | 99.00 ± 0.00 |") and table[2].endswith("| 1 |")
+    assert "| – |" in table[2]  # not in the paper's Table 2
+    lines = demonstrator_lines(agg, 0, "energy")
+    assert lines[0] == "GCPO below the demonstrator (energy) in NMR success: 46.00 vs 99.00 (-53.00 points)"
+    assert lines[1] == "mean length of successes (I_l): GCPO 200.5 vs 200.0 steps (1.00 x the demonstrator's)"
+    better = aggregate(_rows("demonstrator", [0.40], seeds=(0,)) + _rows("gcpo", [0.44, 0.48]))
+    assert demonstrator_lines(better, 0, None)[0].startswith("GCPO at or above the demonstrator in NMR success")
+    assert demonstrator_lines(aggregate(_rows("gcpo", [0.4, 0.5])), 0, "classic") == []  # nothing to hold it against
 
 
 # ---------------------------------------------------------------------------- the ablation tables

@@ -28,6 +28,9 @@ PARTIAL: dict[str, dict[str, set[str]]] = {
     "refine_demos": {"collect_demos": {"grid", "goal_space", "reward_type", "max_episode_steps"},
                      # its learners see the current state (gcpo.pipeline.refine.refine_demos), never stacked
                      "env": {"goal_space", "reward_type", "delta", "n_r", "max_episode_steps", "gamma"}},
+    # the PID's name; the demonstrator flies the evaluation goals as it flew the grid
+    # (tests/rl/test_evaluation.py::test_a_demonstrator_flies_each_goal_as_its_demonstration_rollout)
+    "evaluate_demonstrator": {"collect_demos": {"demonstrator"}},
     # uniform goals: only N and eval_freq of the curriculum (tests/rl/test_no_curriculum_params.py)
     "train_gcpo@gcpo_no_curriculum": {"train_gcpo": {"ppo", "curriculum.n_eval_goals", "curriculum.eval_freq"}},
 }

@@ -23,7 +23,10 @@ STAGE_OFFSETS: dict[str, int] = {
 
 TRAIN_VARIANTS: tuple[str, ...] = ("gcpo", "gcpo_no_curriculum", "gcpo_no_pretrain")
 """GCPO and its two ablations of the paper's Table 2"""
-EVAL_METHODS: tuple[str, ...] = ("bc", "gcpo", "gcpo_no_curriculum", "gcpo_no_pretrain", "sac_her_mega")
+DEMONSTRATOR = "demonstrator"
+"""the ``evaluate`` stage's name for the demonstrator itself (``collect_demos.demonstrator``, or a
+task's own), flown by the same evaluator as the learned policies"""
+EVAL_METHODS: tuple[str, ...] = ("bc", "gcpo", "gcpo_no_curriculum", "gcpo_no_pretrain", "sac_her_mega", DEMONSTRATOR)
 """every method the ``evaluate`` stage evaluates and the report tabulates"""
 
 

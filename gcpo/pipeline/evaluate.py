@@ -1,6 +1,8 @@
 """Stage ``evaluate``: one method's policies (every seed, in parallel) on the fixed, seeded
 evaluation goals; MR and NMR success both from one NMR rollout per goal (MR: the first step
-within delta)."""
+within delta). The method ``demonstrator`` is the demonstrator itself (the F-16's PID
+``collect_demos.demonstrator``, or a task's own), flown once by the same evaluator: the
+baseline a learned policy has to beat."""
 
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import numpy as np
 
 from gcpo.config import ComputeParams, EnvParams, EvaluateParams
 from gcpo.files import write_csv, write_json
-from gcpo.pipeline.common import flat_summary, goal_plot_axes, run_replicates
+from gcpo.pipeline.common import DEMONSTRATOR, flat_summary, goal_plot_axes, run_replicates
 
 ACTOR_FILES: dict[str, str] = {
     "bc": "policy.pt",
@@ -22,6 +24,17 @@ ACTOR_FILES: dict[str, str] = {
     "sac_her_mega": "model.zip",
 }
 """the file in each seed's model folder that :func:`load_actor` evaluates"""
+
+
+def demonstrator_actor(name: str):
+    """The F-16's PID demonstrator ``name`` (:data:`gcpo.demos.pid.DEMONSTRATORS`) as an evaluated
+    actor: one controller per evaluation env (:class:`gcpo.rl.evaluation.Controllers`)."""
+    from functools import partial
+
+    from gcpo.demos.rollout import make_controller
+    from gcpo.rl.evaluation import Controllers
+
+    return Controllers(make=partial(make_controller, ("pid", str(name))))
 
 
 def load_actor(method: str, model_dir: str | Path):
@@ -55,8 +68,10 @@ def evaluation_goals(p: EvaluateParams, env: EnvParams) -> np.ndarray:
     return get_goal_space(env.goal_space).sample(np.random.default_rng(p.seed), p.n_goals)
 
 
-def evaluate(*, method: str, model_dir: str, p: EvaluateParams, env: EnvParams, replicate: int) -> dict[str, Any]:
-    """One seed's actor on the evaluation goals: its metrics, and the goals it achieved when successful."""
+def evaluate(*, method: str, model_dir: str | None, p: EvaluateParams, env: EnvParams, replicate: int,
+             demonstrator: str = "classic") -> dict[str, Any]:
+    """One seed's actor on the evaluation goals: its metrics, and the goals it achieved when
+    successful (``method`` ``demonstrator``: the PID ``demonstrator``, or the task's own; no model)."""
     import torch
 
     from gcpo.rl import evaluate_policy_on_goals, summarize
@@ -66,9 +81,8 @@ def evaluate(*, method: str, model_dir: str, p: EvaluateParams, env: EnvParams, 
     t0 = time.perf_counter()
     if not env.is_vvc:
         return _evaluate_task(method=method, model_dir=model_dir, p=p, env=env, replicate=replicate, goals=goals)
-    res = evaluate_policy_on_goals(
-        load_actor(method, model_dir), goals, env_kwargs=env.env_kwargs(), n_envs=p.n_envs, record_actions=True
-    )
+    actor = demonstrator_actor(demonstrator) if method == DEMONSTRATOR else load_actor(method, model_dir)
+    res = evaluate_policy_on_goals(actor, goals, env_kwargs=env.env_kwargs(), n_envs=p.n_envs, record_actions=True)
     s = summarize(res)
     metrics = {
         "method": method,
@@ -83,12 +97,14 @@ def evaluate(*, method: str, model_dir: str, p: EvaluateParams, env: EnvParams, 
         "termination_reasons": s["termination_reasons"],
         "time_s": round(time.perf_counter() - t0, 1),
     }
+    if method == DEMONSTRATOR:
+        metrics["demonstrator"] = str(demonstrator)
     succ = res.success
     achieved = res.final_achieved[succ]
     return {"metrics": metrics, "achieved": achieved, "goals": goals, "success": succ}
 
 
-def _evaluate_task(*, method: str, model_dir: str, p: EvaluateParams, env: EnvParams, replicate: int,
+def _evaluate_task(*, method: str, model_dir: str | None, p: EvaluateParams, env: EnvParams, replicate: int,
                    goals: np.ndarray) -> dict[str, Any]:
     """:func:`evaluate` on a task of :mod:`gcpo.tasks`: each goal flown once under the task's
     reward (``env.reward_type``), goal ``i`` from ``reset(seed=evaluate.seed + i)``; success is the
@@ -96,9 +112,14 @@ def _evaluate_task(*, method: str, model_dir: str, p: EvaluateParams, env: EnvPa
     from gcpo.rl.task_evaluation import TaskEvaluator
 
     t0 = time.perf_counter()
-    actor = load_actor(method, model_dir)
     evaluator = TaskEvaluator(env_kwargs=env.env_kwargs())
     try:
+        if method == DEMONSTRATOR:  # the task's own demonstrator, on the raw observation
+            from gcpo.tasks import make_demonstrator
+
+            actor = make_demonstrator(evaluator.env)
+        else:
+            actor = load_actor(method, model_dir)
         if method == "sac_her_mega":  # SAC sees the task env's own HER view of the observation
             from gcpo.baselines import SACHERPolicy
 
@@ -123,14 +144,19 @@ def _evaluate_task(*, method: str, model_dir: str, p: EvaluateParams, env: EnvPa
 
 
 def run(*, method: str, model_dirs: Sequence[Path], p: EvaluateParams, env: EnvParams, seeds: Sequence[int],
-        metrics: str, plots: str, compute: ComputeParams | None = None) -> None:
+        metrics: str, plots: str, compute: ComputeParams | None = None, demonstrator: str = "classic") -> None:
     """The stage: ``method``'s actor of each seed (in ``model_dirs``, in the order of ``seeds``)
     evaluated; the achieved goals (``achieved.csv``, ``achieved_goals.png``, paper fig. 3b) into
     ``plots``, the flat metrics (mean and std over seeds, and per seed) into ``metrics``; the seeds run
-    where ``compute`` says (None: processes on this machine)."""
+    where ``compute`` says (None: processes on this machine). ``method`` ``demonstrator``: the
+    demonstrator (``demonstrator``, the PID's name; a task's own), deterministic, flown once as
+    replicate 0 (``seeds`` and ``model_dirs`` unused)."""
     from gcpo.figures import plot_achieved_goals
 
-    jobs = [dict(method=method, model_dir=str(d), p=p, env=env, replicate=s) for s, d in zip(seeds, model_dirs)]
+    if method == DEMONSTRATOR:
+        jobs = [dict(method=method, model_dir=None, p=p, env=env, replicate=0, demonstrator=demonstrator)]
+    else:
+        jobs = [dict(method=method, model_dir=str(d), p=p, env=env, replicate=s) for s, d in zip(seeds, model_dirs)]
     results = run_replicates(evaluate, jobs, compute=compute)
     axes = goal_plot_axes(env)
     cols = ["v", "mu", "chi"] if env.is_vvc else [a[0] for a in axes]

@@ -27,7 +27,7 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
-from gcpo.demos.rollout import clip_actions
+from gcpo.demos.rollout import Controller, applied_action, clip_actions
 from gcpo.envs.encoding import encode_observation
 from gcpo.envs.vvc_env import VelocityVectorControlEnv
 from gcpo.quality import control_smoothness  # noqa: F401  (re-exported: I_s of demos and policies alike)
@@ -129,6 +129,17 @@ def blockwise(fn: Callable[[th.Tensor], th.Tensor], x: th.Tensor, block: int = F
     return th.cat([fn(x[i : i + block]) for i in range(0, x.shape[0], block)])[:n]
 
 
+@dataclass(frozen=True)
+class Controllers:
+    """A demonstrator as an evaluated actor: ``make()`` builds one controller of
+    :mod:`gcpo.demos` (``reset(goal)`` at every episode, ``act(raw observation)``) per evaluation
+    env, so each keeps its own state (a PID's integrators) across its episode's steps. Its
+    actions go through :func:`gcpo.demos.rollout.applied_action`, as in a demonstration rollout,
+    so a goal flown here is the episode the collection would fly."""
+
+    make: Callable[[], Controller]
+
+
 class GoalEvaluator:
     """Reusable evaluation envs (``n_envs`` NMR :class:`VelocityVectorControlEnv` objects).
 
@@ -150,7 +161,7 @@ class GoalEvaluator:
 
     def evaluate(
         self,
-        policy_or_model: BasePolicy | BaseAlgorithm,
+        policy_or_model: BasePolicy | BaseAlgorithm | Controllers | Callable[..., Any],
         goals: np.ndarray,
         *,
         deterministic: bool = True,
@@ -159,7 +170,11 @@ class GoalEvaluator:
     ) -> EvalResult:
         """Fly every goal once; see :func:`evaluate_policy_on_goals`."""
         raw_actor = None
-        if callable(policy_or_model) and not isinstance(policy_or_model, (BasePolicy, BaseAlgorithm)):
+        controllers: list[Controller] | None = None
+        if isinstance(policy_or_model, Controllers):
+            controllers = [policy_or_model.make() for _ in self.envs]
+            policy = _RawActorShim(self.envs[0].action_space)
+        elif callable(policy_or_model) and not isinstance(policy_or_model, (BasePolicy, BaseAlgorithm)):
             # any actor on raw (batched) dict observations, e.g. the SAC+HER baseline's
             raw_actor = policy_or_model
             policy = _RawActorShim(self.envs[0].action_space)
@@ -200,6 +215,8 @@ class GoalEvaluator:
             i = next_goal
             next_goal += 1
             obs, _ = self.envs[k].reset(options={"goal": goals[i]})
+            if controllers is not None:
+                controllers[k].reset(goals[i].copy())
             slots[k] = i
             obs_rows[k] = obs
             act_buf[k] = []
@@ -215,7 +232,9 @@ class GoalEvaluator:
                     key: np.stack([obs_rows[k][key] for k in active])  # type: ignore[index]
                     for key in ("observation", "achieved_goal", "desired_goal")
                 }
-                if raw_actor is not None:
+                if controllers is not None:  # each env's own controller on its own raw observation
+                    acts = np.stack([applied_action(controllers[k].act(obs_rows[k])) for k in active])
+                elif raw_actor is not None:
                     raw = np.asarray(raw_actor(batch), dtype=np.float64).reshape(len(active), -1)
                     acts = clip_actions(raw, low, high, dtype=np.float64)
                 else:
@@ -293,7 +312,7 @@ class _RawActorShim:
 
 
 def evaluate_policy_on_goals(
-    policy_or_model: BasePolicy | BaseAlgorithm,
+    policy_or_model: BasePolicy | BaseAlgorithm | Controllers | Callable[..., Any],
     goals: np.ndarray,
     *,
     env_kwargs: Mapping[str, Any],
@@ -303,6 +322,9 @@ def evaluate_policy_on_goals(
     seed: int = 0,
 ) -> EvalResult:
     """Fly each goal of ``goals`` (n, 3) once with the policy and report per-goal outcomes.
+
+    ``policy_or_model`` is an SB3 policy or model (on the encoded observation), a callable on the
+    raw batched observations, or :class:`Controllers` (a demonstrator, one per env).
 
     Every goal is pinned with ``reset(options={"goal": g})`` on one of ``n_envs`` envs
     ``VelocityVectorControlEnv(**env_kwargs)`` (with ``reward_type`` forced to NMR, see the module

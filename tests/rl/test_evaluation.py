@@ -98,3 +98,29 @@ def test_stochastic_evaluation_is_seeded(bc_policy, env_kwargs, goals):
 def test_goal_outside_the_space_is_rejected(bc_policy, env_kwargs):
     with pytest.raises(ValueError, match="outside"):
         evaluate_policy_on_goals(bc_policy, np.array([[300.0, 0.0, 0.0]]), env_kwargs=env_kwargs)
+
+
+@pytest.mark.parametrize("name", ["classic", "energy"])
+def test_a_demonstrator_flies_each_goal_as_its_demonstration_rollout(name):
+    """Controllers: one PID per evaluation env, reset at each of its episodes; every goal's
+    episode (outcome, length and the applied actions, bit for bit) is the one
+    gcpo.demos.rollout.run_episode flies, whatever the number of envs."""
+    from functools import partial
+
+    from gcpo.demos.rollout import make_controller, make_env, run_episode
+    from gcpo.envs import get_goal_space
+    from gcpo.rl.evaluation import Controllers
+
+    goals = get_goal_space("hard").sample(np.random.default_rng(3), 10)
+    kw = {"goal_space": "hard", "max_episode_steps": 400, "reward_type": "NMR"}
+    actor = Controllers(make=partial(make_controller, ("pid", name)))
+    res = evaluate_policy_on_goals(actor, goals, env_kwargs=kw, n_envs=3, record_actions=True)
+    env = make_env(kw)
+    episodes = [run_episode(env, make_controller(("pid", name)), g, seed=0) for g in goals]
+    assert [e.success for e in episodes] == res.success_nmr.tolist()
+    assert [e.length for e in episodes] == res.length_nmr.tolist()
+    for e, a in zip(episodes, res.actions_nmr):
+        assert np.array_equal(e.actions, a)
+    assert res.success_nmr.any()  # some goals succeed (the energy PID nearly all), so lengths were compared on both
+    alone = evaluate_policy_on_goals(actor, goals, env_kwargs=kw, n_envs=1)
+    assert np.array_equal(alone.length_nmr, res.length_nmr) and np.array_equal(alone.success_nmr, res.success_nmr)

@@ -64,6 +64,10 @@ def test_the_pipeline_runs_on_the_task(task, tmp_path):
     # the report's Table 7 row of this task and reward, from this run; no F-16 table cell
     run_in(["dvc", "repro", "report"], d, env, timeout=900)
     report = (d / "reports/results.md").read_text()
+    # the task's own demonstrator on the same goals, by the same evaluator: it meets the task's reward
+    demo = json.loads((d / "metrics/evaluate/demonstrator.json").read_text())
+    assert demo["task"] == task and demo["n_goals"] == TASK_TINY[task]["evaluate"]["n_goals"]
+    assert demo["success_rate_nmr"] >= 0.5 and "| D_E^0 | Demonstrator |" in report
     label = {"reach": "Reach", "pointmaze": "PointMaze"}[task]
     row = next(line for line in report.splitlines() if line.startswith(f"| {label} | NMR |"))
     assert "not run" not in row and f"Task **{task}**" in report
