@@ -87,13 +87,9 @@ def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo, 
         changed = _out_hash(lock_before, f"train_gcpo@{variant}") != _out_hash(_lock(d), f"train_gcpo@{variant}")
         assert (f"evaluate@{variant}" in second) == changed, (variant, changed, second)
 
-    # the demonstration fraction re-runs from pretrain_bc on, never the demonstration stages
-    params["pretrain_bc"]["fraction"] = 0.5
-    (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    third = stages_ran(_run(["dvc", "repro"], d, env))
-    assert "pretrain_bc" in third and not third & {"collect_demos", "refine_demos"}
-    # so do the demonstration count and the goal filter (pretrain_bc reads them; nothing before it)
-    for key, value in (("count", 2), ("goals", {"v": None, "mu": None, "chi": [-170.0, 170.0]})):
+    # the demonstration fraction, count and goal filter make pretrain_bc stale (and with it what
+    # follows, as the curriculum change above re-ran), never the demonstration stages
+    for key, value in (("fraction", 0.5), ("count", 2), ("goals", {"v": None, "mu": None, "chi": [-170.0, 170.0]})):
         changed = yaml.safe_load((d / "params.yaml").read_text())
         changed["pretrain_bc"][key] = value
         (d / "params.yaml").write_text(yaml.safe_dump(changed, sort_keys=False))
