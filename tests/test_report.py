@@ -84,6 +84,7 @@ def test_the_demonstrator_is_the_first_row_and_gcpo_is_held_against_it():
     table = results_table(agg).splitlines()
     assert table[2].startswith("| D_E^0 | Demonstrator | 99.00 ± 0.00 |") and table[2].endswith("| 1 |")
     assert "| – |" in table[2]  # not in the paper's Table 2
+    assert results_table(agg, demonstrator="energy").splitlines()[2].startswith("| D_E^0 | PID demonstrator (energy) |")
     lines = demonstrator_lines(agg, 0, "energy")
     assert lines[0] == "GCPO below the demonstrator (energy) in NMR success: 46.00 vs 99.00 (-53.00 points)"
     assert lines[1] == "mean length of successes (I_l): GCPO 200.5 vs 200.0 steps (1.00 x the demonstrator's)"

@@ -145,9 +145,12 @@ def demonstrator_lines(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, f
     return lines
 
 
-def results_table(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]]], paper_column: bool = True) -> str:
+def results_table(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]]], paper_column: bool = True,
+                  demonstrator: str | None = None) -> str:
     """A markdown table shaped like the paper's Table 2, with the paper's numbers beside ours
-    (``paper_column`` False: dashes, for a task whose paper figures are Table 7's)."""
+    (``paper_column`` False: dashes, for a task whose paper figures are Table 7's); the
+    demonstrator's row names the PID ``demonstrator`` when given."""
+    labels = dict(METHOD_LABELS, **({"demonstrator": f"PID demonstrator ({demonstrator})"} if demonstrator else {}))
     demos_sets = sorted({d for (_, d) in agg})
     head = ("| demonstrations | method | NMR success % (ours) | 95 % interval | NMR success % (paper) | MR success % "
             "| I_l (steps) | I_s | seeds |")  # fmt: skip
@@ -159,7 +162,7 @@ def results_table(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]
             a = agg[(m, d)]
             paper = PAPER_TABLE2_NMR.get(m, {}).get(d) if paper_column else None
             lines.append(
-                f"| D_E^{d} | {METHOD_LABELS[m]} | {fmt(a['success_rate_nmr'])} | {fmt_ci(a.get('ci_nmr'))} | "
+                f"| D_E^{d} | {labels[m]} | {fmt(a['success_rate_nmr'])} | {fmt_ci(a.get('ci_nmr'))} | "
                 f"{fmt(paper) if paper else '–'} | "
                 f"{fmt(a['success_rate_mr'])} | {fmt(a['mean_length'], 1)} | {fmt(a['mean_smoothness'], general=True)} | {int(a['n_seeds'][0])} |"
             )
@@ -209,7 +212,8 @@ def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds:
             dst.unlink(missing_ok=True)
     n_goals = rows[0]["n_goals"] if rows else 0
     names = {r["demonstrator"] for r in rows if r["method"] == "demonstrator" and r.get("demonstrator")}
-    versus = demonstrator_lines(agg, demos, next(iter(names)) if len(names) == 1 else None)
+    pid = next(iter(names)) if len(names) == 1 else None  # the F-16's PID (a task's demonstrator has no name)
+    versus = demonstrator_lines(agg, demos, pid)
     tail = [*([*ablation_sections(runs, METHOD_LABELS, PAPER_TABLE2_NMR), ""] if runs else []), "## Figures", "", *links]
     if not env.is_vvc:  # a task of gcpo.tasks: its success under its own reward; the paper's figures are Table 7's
         text = [
@@ -234,7 +238,7 @@ def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds:
         "The paper's numbers are its Table 2 (hard version, NMR, 5 seeds, 2·10^8 steps on its own simulator); "
         "ours come from this pipeline's budgets in `params.yaml`.",
         "",
-        results_table(agg),
+        results_table(agg, demonstrator=pid),
         "",
         "## The paper's ordering, checked on our numbers (NMR success)",
         "",
