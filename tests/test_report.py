@@ -12,6 +12,7 @@ from gcpo.files import InputError
 from gcpo.pipeline.ablations import (
     Run,
     ablation_sections,
+    demonstrator_section,
     experiment_runs,
     fills,
     find_run,
@@ -23,7 +24,6 @@ from gcpo.pipeline.report import (
     METHOD_LABELS,
     PAPER_TABLE2_NMR,
     aggregate,
-    demonstrator_lines,
     mean_std,
     ordering_checks,
     results_table,
@@ -78,19 +78,13 @@ def test_results_table_has_the_papers_numbers_beside_ours():
     assert set(PAPER_TABLE2_NMR) == {"sac_her_mega", "bc", "gcpo_no_pretrain", "gcpo_no_curriculum", "gcpo"}
 
 
-def test_the_demonstrator_is_the_first_row_and_gcpo_is_held_against_it():
+def test_the_demonstrator_is_the_first_row_named_by_its_pid():
     rows = _rows("demonstrator", [0.99], seeds=(0,)) + _rows("bc", [0.30, 0.32]) + _rows("gcpo", [0.44, 0.48])
     agg = aggregate(rows)
     table = results_table(agg).splitlines()
     assert table[2].startswith("| D_E^0 | Demonstrator | 99.00 ± 0.00 |") and table[2].endswith("| 1 |")
     assert "| – |" in table[2]  # not in the paper's Table 2
     assert results_table(agg, demonstrator="energy").splitlines()[2].startswith("| D_E^0 | PID demonstrator (energy) |")
-    lines = demonstrator_lines(agg, 0, "energy")
-    assert lines[0] == "GCPO below the demonstrator (energy) in NMR success: 46.00 vs 99.00 (-53.00 points)"
-    assert lines[1] == "mean length of successes (I_l): GCPO 200.5 vs 200.0 steps (1.00 x the demonstrator's)"
-    better = aggregate(_rows("demonstrator", [0.40], seeds=(0,)) + _rows("gcpo", [0.44, 0.48]))
-    assert demonstrator_lines(better, 0, None)[0].startswith("GCPO at or above the demonstrator in NMR success")
-    assert demonstrator_lines(aggregate(_rows("gcpo", [0.4, 0.5])), 0, "classic") == []  # nothing to hold it against
 
 
 # ---------------------------------------------------------------------------- the ablation tables
@@ -245,3 +239,33 @@ def test_frame_stacking_rows_come_from_runs_that_changed_only_the_stack():
     lines = "\n".join(ablation_sections([base, stacked, other], METHOD_LABELS, PAPER_TABLE2_NMR)).splitlines()
     assert "| 1 | not run | 52.00 ± 2.00 | not run |" in lines
     assert "| 4 | not run | 41.00 ± 1.00 | 0.50 ± 0.50 |" in lines  # fs4-k changed kappa too: not this row
+
+
+def _evals(nmr: list[float], length: list[float]) -> dict:
+    return {"per_seed": {str(i): {"success_rate_nmr": v, "mean_length": n, "n_goals": 1000}
+                         for i, (v, n) in enumerate(zip(nmr, length))}}
+
+
+def test_gcpo_is_held_against_the_demonstrator_it_learnt_from_on_every_seed():
+    def run(name, changes, gcpo_nmr, gcpo_len, pid=(0.99, 127.0)):
+        r = _run(name, changes, {"metrics/evaluate/demonstrator.json": _evals([pid[0]], [pid[1]]),
+                                 "metrics/evaluate/bc.json": _evals([0.6, 0.58], [130.0, 131.0]),
+                                 "metrics/evaluate/gcpo.json": _evals(gcpo_nmr, gcpo_len)})
+        r.params["collect_demos.demonstrator"] = changes.get("collect_demos.demonstrator", "classic")
+        return r
+
+    energy = {"collect_demos.demonstrator": "energy", "pretrain_bc.demos": 0, "refine_demos.iterations": 0}
+    runs = [run("this", {}, [0.52, 0.51], [150.0, 152.0], pid=(0.365, 187.5)),
+            run("beats", energy, [0.995, 0.99], [100.0, 101.0]),
+            run("one-seed-short", energy, [0.995, 0.98], [100.0, 100.0]),
+            run("other-change", dict(energy, **{"train_gcpo.ppo.total_steps": 10}), [1.0, 1.0], [90.0, 90.0]),
+            _run("no-pid", energy, {"metrics/evaluate/gcpo.json": _evals([0.5], [150.0])})]
+    text = "\n".join(demonstrator_section(runs))
+    rows = [ln for ln in text.splitlines() if ln.startswith("| classic") or ln.startswith("| energy")]
+    assert len(rows) == 3, text  # a run that changed the budget, or has no PID evaluation, is not a row
+    assert rows[0] == ("| classic | D_E^1 | 36.50 ± 0.00 / 187.5 | 59.00 ± 1.00 / 130.5 | 51.50 ± 0.50 / 151.0 | "
+                       "52.0 / 150.0, 51.0 / 152.0 | 0.80, 0.81 | no |")
+    assert rows[1].endswith("| 99.5 / 100.0, 99.0 / 101.0 | 0.79, 0.80 | yes |")  # >= 99 % and <= 0.8 x 127 steps
+    assert rows[2].endswith("| no |")  # 98 % on one seed: below the PID's 99 %
+    assert text.endswith("Runs: `this`, `beats`, `one-seed-short`.")
+    assert "| – | – | not run |" in "\n".join(demonstrator_section([]))

@@ -491,8 +491,63 @@ def table7_section(runs: Sequence[Run]) -> list[str]:
     ]
 
 
+DEMONSTRATOR_KEYS = ("collect_demos.demonstrator", "pretrain_bc.demos")
+"""what a run of the demonstrator table may have changed (besides :data:`FREE_KEYS`)"""
+OUT_FLY_LENGTH = 0.8
+"""a policy out-flies its demonstrator when, on every seed, it succeeds on at least as many
+evaluation goals and its successes take at most this fraction of the demonstrator's mean length"""
+
+
+def _mean_length(run: Run, method: str) -> list[float]:
+    return [v for v, _ in _per_seed(run, method, "mean_length")]
+
+
+def demonstrator_section(runs: Sequence[Run]) -> list[str]:
+    """GCPO against the demonstrator it learnt from, per run on the F-16 that evaluated both
+    (``evaluate_demonstrator``) and changed at most the demonstrator and the demonstration level:
+    NMR success and mean length of successes of the PID, BC and GCPO (per seed), and whether
+    GCPO out-flies the PID on every seed (:data:`OUT_FLY_LENGTH`)."""
+    rows, used = [], []
+    for r in runs:
+        if r.params.get("env.task", "vvc") != "vvc" or not all(k in DEMONSTRATOR_KEYS or _free(k) for k in r.changed):
+            continue
+        if "metrics/evaluate/demonstrator.json" not in r.metrics or "metrics/evaluate/gcpo.json" not in r.metrics:
+            continue
+        pid, pid_len = seed_stat(r, "demonstrator"), _mean_length(r, "demonstrator")
+        if pid is None or not pid_len:
+            continue
+        used.append(r)
+        cells = []
+        for m in ("demonstrator", "bc", "gcpo"):
+            stat, length = seed_stat(r, m), mean_std(_mean_length(r, m))
+            cells.append("not run" if stat is None else f"{stat[0]:.2f} ± {stat[1]:.2f} / {length[0]:.1f}")
+        succ = [v * 100.0 for v, _ in _per_seed(r, "gcpo", "success_rate_nmr")]
+        lens = _mean_length(r, "gcpo")
+        seeds = ", ".join(f"{v:.1f} / {n:.1f}" for v, n in zip(succ, lens))
+        ratio = [n / pid_len[0] for n in lens]
+        out = bool(succ) and all(v >= pid[0] for v in succ) and all(x <= OUT_FLY_LENGTH for x in ratio)
+        rows.append(f"| {r.params.get('collect_demos.demonstrator')} | D_E^{r.params.get('pretrain_bc.demos')} | "
+                    + " | ".join(cells) + f" | {seeds} | {', '.join(f'{x:.2f}' for x in ratio)} | "
+                    + ("yes" if out else "no") + " |")
+    return [
+        "## GCPO against the demonstrator it learnt from",
+        "",
+        "NMR success % / mean length of successes (steps) on the evaluation goals: the PID that flew D_E^0 "
+        "(`collect_demos.demonstrator`, flown once by `evaluate_demonstrator`), BC and GCPO (mean ± std over seeds). "
+        f"GCPO out-flies its demonstrator when every seed succeeds at least as often and its successes take at most "
+        f"{OUT_FLY_LENGTH} of the PID's mean length. Runs: this one, and experiments that changed only the "
+        "demonstrator and the demonstration level (`pretrain_bc.demos`).",
+        "",
+        "| PID | BC on | PID | BC | GCPO | GCPO per seed | GCPO length / PID's | out-flies the PID |",
+        "|---|---|---|---|---|---|---|---|",
+        *(rows or ["| – | – | not run | not run | not run | – | – | – |"]),
+        "",
+        _used(used),
+    ]
+
+
 def ablation_sections(runs: Sequence[Run], labels: Mapping[str, str],
                       paper_table2: Mapping[str, Mapping[int, tuple[float, float]]]) -> list[str]:  # fmt: skip
     """The report's ablation sections, in its order, separated by blank lines."""
-    return [*levels_section(runs, labels, paper_table2), "", *table3_section(runs), "", *table8_section(runs), "",
-            *framestack_section(runs, labels), "", *table7_section(runs)]
+    return [*demonstrator_section(runs), "", *levels_section(runs, labels, paper_table2), "", *table3_section(runs), "",
+            *table8_section(runs), "", *framestack_section(runs, labels), "", *table7_section(runs)]

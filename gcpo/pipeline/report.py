@@ -128,23 +128,6 @@ def ordering_checks(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, floa
     return lines
 
 
-def demonstrator_lines(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]]], demos: int,
-                       name: str | None) -> list[str]:
-    """GCPO against the demonstrator flown by the same evaluator on the same goals: NMR success,
-    and the mean length of successful episodes (none without both evaluations)."""
-    d, g = agg.get(("demonstrator", demos)), agg.get(("gcpo", demos))
-    if d is None or g is None:
-        return []
-    who = f"the demonstrator ({name})" if name else "the demonstrator"
-    ds, gs = d["success_rate_nmr"][0], g["success_rate_nmr"][0]
-    verdict = "at or above" if gs >= ds else "below"
-    lines = [f"GCPO {verdict} {who} in NMR success: {gs:.2f} vs {ds:.2f} ({gs - ds:+.2f} points)"]
-    dl, gl = d["mean_length"][0], g["mean_length"][0]
-    if not (math.isnan(dl) or math.isnan(gl)) and dl > 0:
-        lines.append(f"mean length of successes (I_l): GCPO {gl:.1f} vs {dl:.1f} steps ({gl / dl:.2f} x the demonstrator's)")
-    return lines
-
-
 def results_table(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]]], paper_column: bool = True,
                   demonstrator: str | None = None) -> str:
     """A markdown table shaped like the paper's Table 2, with the paper's numbers beside ours
@@ -213,7 +196,6 @@ def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds:
     n_goals = rows[0]["n_goals"] if rows else 0
     names = {r["demonstrator"] for r in rows if r["method"] == "demonstrator" and r.get("demonstrator")}
     pid = next(iter(names)) if len(names) == 1 else None  # the F-16's PID (a task's demonstrator has no name)
-    versus = demonstrator_lines(agg, demos, pid)
     tail = [*([*ablation_sections(runs, METHOD_LABELS, PAPER_TABLE2_NMR), ""] if runs else []), "## Figures", "", *links]
     if not env.is_vvc:  # a task of gcpo.tasks: its success under its own reward; the paper's figures are Table 7's
         text = [
@@ -244,10 +226,9 @@ def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds:
         "",
         *[f"- {line}" for line in ordering_checks(agg, demos=demos)],
         "",
-        *(["## GCPO against its demonstrator", "",
-           "The demonstrator row is the PID that flew D_E^0 (`collect_demos.demonstrator`), flown by the same "
-           "evaluator on the same goals (deterministic: one run).", "",
-           *[f"- {line}" for line in versus], ""] if versus else []),
+
+        "The demonstrator row is the PID that flew D_E^0 (`collect_demos.demonstrator`), flown once by the same "
+        "evaluator on the same goals (`evaluate_demonstrator`). "
         "I_l: mean length of successful episodes [steps]; I_s: control smoothness after Mysore et al. "
         "(lower is smoother). 95 % interval: a percentile bootstrap over the seeds and, within each, its "
         "evaluation goals (`gcpo.quality.success_interval`); two methods are ranked only when their "
