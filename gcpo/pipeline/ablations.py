@@ -23,7 +23,7 @@ import numpy as np
 from gcpo.config import SPEED_KNOBS
 from gcpo.experiments import flatten_params as flatten
 from gcpo.files import InputError, read_json
-from gcpo.pipeline.common import EVAL_METHODS
+from gcpo.pipeline.common import DEMONSTRATOR, EVAL_METHODS
 from gcpo.quality import success_interval
 
 FREE_KEYS: tuple[str, ...] = ("refine_demos.iterations",) + tuple(
@@ -511,21 +511,18 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
     for r in runs:
         if r.params.get("env.task", "vvc") != "vvc" or not all(k in DEMONSTRATOR_KEYS or _free(k) for k in r.changed):
             continue
-        if "metrics/evaluate/demonstrator.json" not in r.metrics or "metrics/evaluate/gcpo.json" not in r.metrics:
-            continue
-        pid, pid_len = seed_stat(r, "demonstrator"), _mean_length(r, "demonstrator")
-        if pid is None or not pid_len:
+        methods = (DEMONSTRATOR, "bc", "gcpo")
+        stats = {m: seed_stat(r, m) for m in methods}
+        lengths = {m: _mean_length(r, m) for m in methods}
+        if stats[DEMONSTRATOR] is None or stats["gcpo"] is None or not lengths[DEMONSTRATOR]:
             continue
         used.append(r)
-        cells = []
-        for m in ("demonstrator", "bc", "gcpo"):
-            stat, length = seed_stat(r, m), mean_std(_mean_length(r, m))
-            cells.append("not run" if stat is None else f"{stat[0]:.2f} ± {stat[1]:.2f} / {length[0]:.1f}")
+        cells = ["not run" if stats[m] is None
+                 else f"{stats[m][0]:.2f} ± {stats[m][1]:.2f} / {mean_std(lengths[m])[0]:.1f}" for m in methods]
         succ = [v * 100.0 for v, _ in _per_seed(r, "gcpo", "success_rate_nmr")]
-        lens = _mean_length(r, "gcpo")
-        seeds = ", ".join(f"{v:.1f} / {n:.1f}" for v, n in zip(succ, lens))
-        ratio = [n / pid_len[0] for n in lens]
-        out = bool(succ) and all(v >= pid[0] for v in succ) and all(x <= OUT_FLY_LENGTH for x in ratio)
+        seeds = ", ".join(f"{v:.1f} / {n:.1f}" for v, n in zip(succ, lengths["gcpo"]))
+        ratio = [n / lengths[DEMONSTRATOR][0] for n in lengths["gcpo"]]
+        out = bool(succ) and all(v >= stats[DEMONSTRATOR][0] for v in succ) and all(x <= OUT_FLY_LENGTH for x in ratio)
         rows.append(f"| {r.params.get('collect_demos.demonstrator')} | D_E^{r.params.get('pretrain_bc.demos')} | "
                     + " | ".join(cells) + f" | {seeds} | {', '.join(f'{x:.2f}' for x in ratio)} | "
                     + ("yes" if out else "no") + " |")

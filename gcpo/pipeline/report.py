@@ -13,7 +13,7 @@ from typing import Any, Iterable, Mapping, Sequence
 from gcpo.config import EnvParams
 from gcpo.files import InputError, atomic_write, read_json
 from gcpo.pipeline.ablations import Run, ablation_sections, fmt_ci, mean_std
-from gcpo.pipeline.common import EVAL_METHODS
+from gcpo.pipeline.common import DEMONSTRATOR, EVAL_METHODS
 from gcpo.quality import success_interval
 
 METHODS: tuple[str, ...] = ("demonstrator", "sac_her_mega", "bc", "gcpo_no_pretrain", "gcpo_no_curriculum", "gcpo")
@@ -194,7 +194,7 @@ def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds:
         else:
             dst.unlink(missing_ok=True)
     n_goals = rows[0]["n_goals"] if rows else 0
-    names = {r["demonstrator"] for r in rows if r["method"] == "demonstrator" and r.get("demonstrator")}
+    names = {r["demonstrator"] for r in rows if r["method"] == DEMONSTRATOR and r.get("demonstrator")}
     pid = next(iter(names)) if len(names) == 1 else None  # the F-16's PID (a task's demonstrator has no name)
     tail = [*([*ablation_sections(runs, METHOD_LABELS, PAPER_TABLE2_NMR), ""] if runs else []), "## Figures", "", *links]
     if not env.is_vvc:  # a task of gcpo.tasks: its success under its own reward; the paper's figures are Table 7's
@@ -226,7 +226,6 @@ def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds:
         "",
         *[f"- {line}" for line in ordering_checks(agg, demos=demos)],
         "",
-
         "The demonstrator row is the PID that flew D_E^0 (`collect_demos.demonstrator`), flown once by the same "
         "evaluator on the same goals (`evaluate_demonstrator`). "
         "I_l: mean length of successful episodes [steps]; I_s: control smoothness after Mysore et al. "

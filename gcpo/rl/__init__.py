@@ -16,7 +16,14 @@ Typical pipeline (paper Algorithm 1)::
 
 from gcpo.rl.bc import make_bc_policy, train_bc
 from gcpo.rl.curriculum_callback import CurriculumCallback, GoalQueue
-from gcpo.rl.evaluation import Controllers, EvalResult, GoalEvaluator, control_smoothness, evaluate_policy_on_goals, summarize
+from gcpo.rl.evaluation import (
+    Controllers,
+    EvalResult,
+    GoalEvaluator,
+    control_smoothness,
+    evaluate_policy_on_goals,
+    summarize,
+)
 from gcpo.rl.kl_ppo import KLRegularizedPPO, gaussian_kl
 from gcpo.rl.policies import (
     POLICY_NET_ARCH,
