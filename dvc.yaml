@@ -247,6 +247,7 @@ stages:
         - train_gcpo.ppo
         - ${item.cur_a}
         - ${item.cur_b}
+        - train_gcpo.checkpoints
         - env
         - seeds
       outs:

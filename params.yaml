@@ -138,6 +138,7 @@ train_gcpo:               # KL-regularised PPO + online self-curriculum (Algorit
     n_candidates: 20      # M
     candidates: mixture   # MEGA's candidates from: mixture (the fitted p_ag) | buffer (the achieved goals)
     reg_covar: 0.001
+  checkpoints: []          # budgets [steps] whose policy is kept and evaluated too (a budget curve), each < total_steps
 
 train_sac_her_mega:       # the off-policy baseline: SAC + HER (Markovian reward) + MEGA goals
   total_steps: 100000

@@ -648,6 +648,23 @@ class TrainParams:
 
     ppo: PPOParams = spec(default_factory=PPOParams, help="KL-regularised PPO")
     curriculum: CurriculumParams = spec(default_factory=CurriculumParams, help="self-curriculum")
+    checkpoints: tuple[int, ...] = spec(
+        (), "budgets [env steps] at which the policy is also kept (a budget curve from one run; each is the "
+        "policy a run with that total_steps ends with, under a constant lr_schedule)", ge=1,
+    )
+
+    def validate(self, prefix: str) -> None:
+        c = list(self.checkpoints)
+        if c != sorted(set(c)):
+            raise ParamsError(f"{prefix}.checkpoints = {c} is not strictly increasing; allowed: increasing budgets, "
+                              f"each given once")
+        if c and c[-1] >= self.ppo.total_steps:
+            raise ParamsError(f"{prefix}.checkpoints = {c} reaches {prefix}.ppo.total_steps = {self.ppo.total_steps} "
+                              f"(the final policy); allowed: budgets < total_steps")
+        if c and self.ppo.lr_schedule != "constant":
+            raise ParamsError(f"{prefix}.checkpoints = {c} with {prefix}.ppo.lr_schedule = {self.ppo.lr_schedule!r}: "
+                              f"a checkpoint is a shorter run's policy only at a constant learning rate; "
+                              f"allowed: [] or lr_schedule 'constant'")
 
 
 @dataclass(frozen=True)

@@ -156,6 +156,7 @@ train_gcpo:
     n_candidates: 20
     candidates: mixture
     reg_covar: 0.001
+  checkpoints: []
 train_sac_her_mega:
   total_steps: 10000000
   n_envs: 16

@@ -1,5 +1,6 @@
 """The SB3 callbacks of the learning stages: the best policy by online evaluation with progress
-lines (``train_gcpo``, ``refine_demos``), and progress lines of the SAC baseline."""
+lines (``train_gcpo``, ``refine_demos``), the policy kept at given budgets (``train_gcpo``'s
+checkpoints), and progress lines of the SAC baseline."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from typing import Any, Protocol, Sequence
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from gcpo.pipeline.common import log
+from gcpo.pipeline.common import checkpoint_path, log
 from gcpo.pipeline.models import save_policy
 
 
@@ -61,6 +62,37 @@ class BestPolicyCallback(BaseCallback):
                 f"({100 * self.num_timesteps / self.total_steps:.0f}%, {fps:.0f} steps/s) eval success {rate:.3f} "
                 f"goal difficulty {h.get('behaviour_goal_difficulty')}"
             )
+        return True
+
+
+class CheckpointCallback(BaseCallback):
+    """The policy kept at each budget of ``steps`` (:func:`checkpoint_path` in ``model_dir``).
+
+    The policy of budget ``S`` is the one after the PPO update that brought the step count to
+    ``S`` or past it: the policy a run with ``total_steps = S`` ends with (SB3 runs whole rollouts
+    until the count reaches the budget), since nothing else of the run depends on its budget under a
+    constant learning rate. It is saved when the next rollout starts, or when learning ends.
+    """
+
+    def __init__(self, steps: Sequence[int], model_dir: str | Path) -> None:
+        super().__init__()
+        self.pending = sorted(int(s) for s in steps)
+        self.model_dir = Path(model_dir)
+
+    def _save_due(self) -> None:
+        while self.pending and self.num_timesteps >= self.pending[0]:
+            s = self.pending.pop(0)
+            path = checkpoint_path(self.model_dir, s)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            save_policy(self.model.policy, path)
+
+    def _on_rollout_start(self) -> None:
+        self._save_due()
+
+    def _on_training_end(self) -> None:
+        self._save_due()
+
+    def _on_step(self) -> bool:
         return True
 
 

@@ -1,11 +1,13 @@
 """What every stage body shares: per-stage seeds, progress lines, replicates run in parallel
 processes (here or on a Ray cluster, :mod:`gcpo.compute`), metrics without their timings, the
-flat metrics summary over seeds, and the names of the trained variants and evaluated methods."""
+flat metrics summary over seeds, the names of the trained variants and evaluated methods, and
+where a training keeps its checkpoints."""
 
 from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -109,3 +111,23 @@ def flat_summary(per_seed: Sequence[Mapping[str, Any]], **extra: Any) -> dict[st
             out[k] = vals[0]
     out["per_seed"] = {str(int(m["seed"])): {k: v for k, v in m.items() if k != "seed"} for m in per_seed}
     return out
+
+
+CHECKPOINT_DIR = "checkpoints"
+"""the folder of a seed's model folder that holds its checkpoints"""
+
+
+def checkpoint_path(model_dir: str | Path, steps: int) -> Path:
+    """Where the checkpoint of budget ``steps`` lives in a seed's model folder."""
+    return Path(model_dir) / CHECKPOINT_DIR / f"step_{int(steps)}.pt"
+
+
+def checkpoint_steps(model_dir: str | Path) -> list[int]:
+    """The budgets of the checkpoints in a seed's model folder, increasing (none: empty)."""
+    d = Path(model_dir) / CHECKPOINT_DIR
+    steps = []
+    for f in d.glob("step_*.pt") if d.is_dir() else ():
+        tail = f.stem[len("step_"):]
+        if tail.isdigit():
+            steps.append(int(tail))
+    return sorted(steps)

@@ -2,7 +2,8 @@
 evaluation goals; MR and NMR success both from one NMR rollout per goal (MR: the first step
 within delta). The method ``demonstrator`` is the demonstrator itself (the F-16's PID
 ``collect_demos.demonstrator``, or a task's own), flown once by the same evaluator: the
-baseline a learned policy has to beat."""
+baseline a learned policy has to beat. A trained GCPO variant's checkpoints (``train_gcpo.checkpoints``)
+are evaluated on the same goals too: the budget curve of one run."""
 
 from __future__ import annotations
 
@@ -14,7 +15,9 @@ import numpy as np
 
 from gcpo.config import ComputeParams, EnvParams, EvaluateParams
 from gcpo.files import write_csv, write_json
-from gcpo.pipeline.common import DEMONSTRATOR, flat_summary, goal_plot_axes, run_replicates
+from gcpo.pipeline.common import (
+    DEMONSTRATOR, checkpoint_path, checkpoint_steps, flat_summary, goal_plot_axes, run_replicates,
+)
 
 ACTOR_FILES: dict[str, str] = {
     "bc": "policy.pt",
@@ -99,6 +102,17 @@ def evaluate(*, method: str, model_dir: str | None, p: EvaluateParams, env: EnvP
     }
     if method == DEMONSTRATOR:
         metrics["demonstrator"] = str(demonstrator)
+    steps = checkpoint_steps(model_dir) if model_dir is not None and method != "sac_her_mega" else []
+    if steps:
+        from gcpo.rl.policies import load_policy
+
+        metrics["budget"] = {}
+        for n in steps:
+            c = summarize(evaluate_policy_on_goals(load_policy(checkpoint_path(model_dir, n)), goals,
+                                                   env_kwargs=env.env_kwargs(), n_envs=p.n_envs))
+            metrics["budget"][str(n)] = {"success_rate_nmr": c["success_rate_nmr"], "success_rate_mr": c["success_rate_mr"],
+                                         "mean_length": c["length_mean"]}
+        metrics["time_s"] = round(time.perf_counter() - t0, 1)
     succ = res.success
     achieved = res.final_achieved[succ]
     return {"metrics": metrics, "achieved": achieved, "goals": goals, "success": succ}
@@ -167,4 +181,23 @@ def run(*, method: str, model_dirs: Sequence[Path], p: EvaluateParams, env: EnvP
     ]
     write_csv(Path(plots) / "achieved.csv", rows, ["seed", *cols])
     plot_achieved_goals(results, Path(plots) / "achieved_goals.png", axes, title=method)
-    write_json(metrics, flat_summary([res["metrics"] for res in results], method=method))
+    summary = flat_summary([res["metrics"] for res in results], method=method)
+    curve = budget_summary([res["metrics"] for res in results])
+    if curve:
+        summary["budget"] = curve
+    write_json(metrics, summary)
+
+
+def budget_summary(per_seed: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """The budget curve over seeds: per checkpoint budget, every metric's mean and std over the
+    seeds (each seed's ``budget`` of :func:`evaluate`); empty when no seed has checkpoints."""
+    budgets = [m.get("budget") or {} for m in per_seed]
+    out: dict[str, dict[str, float]] = {}
+    for n in budgets[0] if budgets else ():
+        out[n] = {}
+        for k in budgets[0][n]:
+            vals = [b[n][k] for b in budgets if b.get(n, {}).get(k) is not None]
+            if vals:
+                out[n][k] = float(np.mean(vals))
+                out[n][f"{k}_std"] = float(np.std(vals))
+    return out

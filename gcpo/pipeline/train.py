@@ -97,11 +97,12 @@ def train_gcpo(
     expert_goals: np.ndarray | None = None, stage: str = "train_gcpo", env_workers: int = 1,
 ) -> dict[str, Any]:
     """KL-PPO + self-curriculum from the warmed-up model (or from scratch for ``gcpo_no_pretrain``):
-    ``final_policy.pt``, ``best_policy.pt`` (best online evaluation), metrics and history. The
+    ``final_policy.pt``, ``best_policy.pt`` (best online evaluation), the policy at each budget of
+    ``p.checkpoints`` (``checkpoints/step_<steps>.pt``), metrics and history. The
     training envs are stepped by ``env_workers`` processes (the same files for any number)."""
     import torch
 
-    from gcpo.pipeline.callbacks import BestPolicyCallback
+    from gcpo.pipeline.callbacks import BestPolicyCallback, CheckpointCallback
 
     torch.set_num_threads(1)
     model, cb, p = gcpo_model(variant=variant, init_dir=init_dir, p=p, env=env, replicate=replicate,
@@ -111,8 +112,9 @@ def train_gcpo(
     t0 = time.perf_counter()
     best = BestPolicyCallback(cb, out / "best_policy.pt", total_steps=p.ppo.total_steps,
                               label=f"{stage} {variant} seed {replicate}")
+    callbacks = [cb, best, *([CheckpointCallback(p.checkpoints, out)] if p.checkpoints else [])]
     try:
-        model.learn(total_timesteps=p.ppo.total_steps, callback=[cb, best], progress_bar=False)
+        model.learn(total_timesteps=p.ppo.total_steps, callback=callbacks, progress_bar=False)
         cb.evaluate_and_update()  # the final evaluation (it installs its goals in the training envs too)
     finally:
         model.env.close()  # stops the env workers

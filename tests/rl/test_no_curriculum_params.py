@@ -40,7 +40,8 @@ def test_dvc_yaml_declares_exactly_those_keys():
         name: {p.replace("${item.cur_a}", item["cur_a"]).replace("${item.cur_b}", item["cur_b"]) for p in stage["do"]["params"]}
         for name, item in items.items()
     }
-    assert declared["gcpo"] == {"train_gcpo.ppo", "train_gcpo.curriculum", "env", "seeds"}
+    assert declared["gcpo"] == {"train_gcpo.ppo", "train_gcpo.curriculum", "train_gcpo.checkpoints", "env", "seeds"}
     assert declared["gcpo_no_curriculum"] == {
-        "train_gcpo.ppo", "train_gcpo.curriculum.n_eval_goals", "train_gcpo.curriculum.eval_freq", "env", "seeds",
+        "train_gcpo.ppo", "train_gcpo.curriculum.n_eval_goals", "train_gcpo.curriculum.eval_freq",
+        "train_gcpo.checkpoints", "env", "seeds",
     }

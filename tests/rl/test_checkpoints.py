@@ -1,0 +1,72 @@
+"""``train_gcpo.checkpoints``: the policy kept at a budget is the policy a run with that budget
+ends with (so one long run gives the budget curve), keeping it changes nothing else, and the
+evaluation measures each checkpoint as it measures a final policy."""
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from gcpo.config import CurriculumParams, EnvParams, EvaluateParams, PPOParams, TrainParams
+from gcpo.pipeline.common import checkpoint_path, checkpoint_steps
+from gcpo.pipeline.evaluate import evaluate
+from gcpo.pipeline.train import train_gcpo
+
+ENV = EnvParams(max_episode_steps=40)
+ROLLOUT = 2 * 64  # n_envs * n_steps: SB3 runs whole rollouts until the budget is reached
+
+
+def _same_policy(a: Path, b: Path) -> bool:
+    """Whether two ``policy.save`` files hold the same policy, bit for bit (the files' bytes
+    differ: torch's zip names its records after the file)."""
+    sa, sb = (torch.load(f, map_location="cpu", weights_only=False) for f in (a, b))
+    if sa["data"] != sb["data"] or sa["state_dict"].keys() != sb["state_dict"].keys():
+        return False
+    return all(torch.equal(sa["state_dict"][k], sb["state_dict"][k]) for k in sa["state_dict"])
+
+
+def _train(tmp_path: Path, name: str, total: int, checkpoints: tuple[int, ...] = ()) -> Path:
+    ppo = PPOParams(total_steps=total, n_envs=2, n_steps=64, batch_size=64, n_epochs=1, use_sde=True)
+    cur = CurriculumParams(n_eval_goals=4, eval_freq=ROLLOUT, min_goals=2)
+    out = tmp_path / name
+    train_gcpo(variant="gcpo", init_dir=None, p=TrainParams(ppo=ppo, curriculum=cur, checkpoints=checkpoints),
+               env=ENV, replicate=0, out_dir=str(out))
+    return out
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("checkpoints")
+    return {
+        "long": _train(tmp, "long", 3 * ROLLOUT, checkpoints=(ROLLOUT, ROLLOUT + 10)),
+        "plain": _train(tmp, "plain", 3 * ROLLOUT),
+        "one": _train(tmp, "one", ROLLOUT),
+        "two": _train(tmp, "two", ROLLOUT + 10),  # SB3 rounds the budget up to 2 rollouts
+    }
+
+
+def test_a_checkpoint_is_the_final_policy_of_a_run_with_that_budget(runs):
+    long = runs["long"]
+    assert checkpoint_steps(long) == [ROLLOUT, ROLLOUT + 10]
+    assert _same_policy(checkpoint_path(long, ROLLOUT), runs["one"] / "final_policy.pt")
+    assert _same_policy(checkpoint_path(long, ROLLOUT + 10), runs["two"] / "final_policy.pt")
+    # a control: the policies do change between the budgets, so the comparison can see a difference
+    assert not _same_policy(checkpoint_path(long, ROLLOUT), checkpoint_path(long, ROLLOUT + 10))
+    assert not _same_policy(long / "final_policy.pt", checkpoint_path(long, ROLLOUT + 10))
+
+
+def test_keeping_checkpoints_changes_nothing_else(runs):
+    for f in ("final_policy.pt", "best_policy.pt", "history.json", "metrics.json"):
+        assert (runs["long"] / f).read_bytes() == (runs["plain"] / f).read_bytes(), f
+    assert checkpoint_steps(runs["plain"]) == [] and not (runs["plain"] / "checkpoints").exists()
+
+
+def test_the_evaluation_measures_each_checkpoint_as_a_final_policy(runs):
+    p = EvaluateParams(seed=7, n_goals=6, n_envs=3)
+    long = evaluate(method="gcpo", model_dir=str(runs["long"]), p=p, env=ENV, replicate=0)["metrics"]
+    one = evaluate(method="gcpo", model_dir=str(runs["one"]), p=p, env=ENV, replicate=0)["metrics"]
+    assert "budget" not in one  # no checkpoints: the metrics as before
+    assert sorted(long["budget"], key=int) == [str(ROLLOUT), str(ROLLOUT + 10)]
+    b = long["budget"][str(ROLLOUT)]
+    assert (b["success_rate_nmr"], b["success_rate_mr"]) == (one["success_rate_nmr"], one["success_rate_mr"])
+    assert b["mean_length"] == one["mean_length"] or (b["mean_length"] != b["mean_length"] and one["mean_length"] != one["mean_length"])
