@@ -456,6 +456,7 @@ stages:
       - gcpo/determinism.py
       - gcpo/envs
       - gcpo/experiments.py
+      - gcpo/figures.py
       - gcpo/files.py
       - gcpo/pipeline/__init__.py
       - gcpo/pipeline/ablations.py
@@ -486,3 +487,7 @@ plots:
       x: iteration
       y:
         plots/refine_demos/iterations.csv: length_mean
+  - GCPO success against the training budget:
+      x: steps
+      y:
+        reports/figures/budget_curve.csv: success_rate_nmr

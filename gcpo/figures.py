@@ -295,3 +295,24 @@ def plot_goal_success(path: str | Path, goals: np.ndarray, success: np.ndarray, 
     fig.suptitle(f"{title}: {total}", fontsize=9)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def plot_budget_curve(curves: Sequence[tuple[str, Sequence[int], Sequence[Sequence[float]]]], path: Path) -> None:
+    """NMR success against the training budget (log steps): per curve ``(label, steps, success)``,
+    ``success[j][i]`` seed i's rate (a fraction) at ``steps[j]``, the seeds' mean as a line with
+    markers and each seed as a thin line of the same colour."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, steps, success in curves:
+        rates = 100.0 * np.asarray(success, dtype=float)
+        (line,) = ax.plot(steps, rates.mean(axis=1), marker="o", label=label)
+        for i in range(rates.shape[1]):
+            ax.plot(steps, rates[:, i], color=line.get_color(), alpha=0.35, lw=0.8)
+    ax.set_xscale("log")
+    ax.set_xlabel("PPO steps per seed")
+    ax.set_ylabel("NMR success % (evaluation goals)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("GCPO: success against the training budget (thin: each seed)")
+    _save_tight(fig, path)

@@ -33,7 +33,7 @@ SECTIONS = [
 ]
 
 
-@pytest.mark.parametrize("path", ["params.yaml", "profiles/paper.yaml"])
+@pytest.mark.parametrize("path", ["params.yaml", "profiles/paper.yaml", "profiles/long.yaml"])
 @pytest.mark.parametrize("cls, name", SECTIONS)
 def test_shipped_params_validate(cls, name, path):
     obj = load_section(cls, name, path)
@@ -50,6 +50,16 @@ def test_paper_profile_is_the_papers_setting():
     assert ppo.use_sde and ppo.sde_sample_freq == -1  # Table 6b: use_sde True
     assert ppo.kl_coef == 1e-3 and ppo.lr_schedule == "constant"  # appendix C: lambda = 1e-3 in every experiment
     assert set(raw) == set(read_params("params.yaml")), "the profile must hold every section"
+
+
+def test_long_profile_is_the_default_with_the_long_budget_and_its_checkpoints():
+    from gcpo.experiments import flatten_params
+
+    default, long = (flatten_params(read_params(p)) for p in ("params.yaml", "profiles/long.yaml"))
+    changed = {k: long[k] for k in long if long[k] != default.get(k)}
+    assert changed == {"train_gcpo.ppo.total_steps": 10_000_000, "train_gcpo.checkpoints": [1_600_000, 4_000_000]}
+    assert set(long) == set(default)
+    assert default["train_gcpo.ppo.total_steps"] == 1_600_000  # the long run's first checkpoint is the default run
 
 
 def test_shipped_params_have_no_extra_sections():

@@ -12,6 +12,7 @@ from gcpo.files import InputError
 from gcpo.pipeline.ablations import (
     Run,
     ablation_sections,
+    budget_curve,
     demonstrator_section,
     experiment_runs,
     fills,
@@ -269,3 +270,33 @@ def test_gcpo_is_held_against_the_demonstrator_it_learnt_from_on_every_seed():
     assert rows[2].endswith("| no |")  # 98 % on one seed: below the PID's 99 %
     assert text.endswith("Runs: `this`, `beats`, `one-seed-short`.")
     assert "| – | – | not run |" in "\n".join(demonstrator_section([]))
+
+
+def _budget_run(name: str, total: int, finals: list[float], points: dict[int, list[float]]) -> Run:
+    ev = _evals(finals, [150.0] * len(finals))
+    for i, r in ev["per_seed"].items():
+        r["budget"] = {str(n): {"success_rate_nmr": v[int(i)], "success_rate_mr": v[int(i)], "mean_length": 160.0}
+                       for n, v in points.items()}
+    return _run(name, {"train_gcpo.ppo.total_steps": total, "train_gcpo.checkpoints": sorted(points)},
+                {"metrics/evaluate/gcpo.json": ev})
+
+
+def test_the_budget_curve_has_a_row_per_checkpoint_then_the_final_policy_and_checks_the_targets(tmp_path):
+    long = _budget_run("long", 10_000_000, [0.96, 0.95], {1_600_000: [0.5, 0.4], 4_000_000: [0.86, 0.84]})
+    plain = _run("plain", {}, {"metrics/evaluate/gcpo.json": _evals([0.5, 0.5], [150.0, 150.0])})  # no checkpoints
+    text = "\n".join(ablation_sections([plain, long], METHOD_LABELS, PAPER_TABLE2_NMR))
+    rows = [ln for ln in text.splitlines() if ln.startswith("| `long` |")]
+    assert [r.split(" | ")[1] for r in rows] == ["1.6M", "4M", "10M"]
+    assert rows[0].split(" | ")[2].startswith("45.00 ± 5.00 [") and rows[0].split(" | ")[3] == "50.0 / 40.0"
+    assert rows[2].endswith("| 96.0 / 95.0 | 150.0 |")
+    assert "- `long`: ≥ 85 % on every seed by 4M steps: no (the weakest seed's best: 84.0 %)" in text
+    assert "- `long`: ≥ 95 % on every seed by 10M steps: yes (the weakest seed's best: 95.0 %)" in text
+    assert "`plain`" not in text.split("## Budget curve")[1].split("## Table 2")[0]
+
+    from gcpo.pipeline.report import budget_figure
+
+    link = budget_figure([("long", budget_curve(long))], tmp_path)
+    assert "figures/budget_curve.png" in link and (tmp_path / "budget_curve.png").stat().st_size > 0
+    lines = (tmp_path / "budget_curve.csv").read_text().splitlines()
+    assert lines[0] == "run,seed,steps,success_rate_nmr" and len(lines) == 1 + 3 * 2
+    assert budget_figure([], tmp_path) is None and not (tmp_path / "budget_curve.png").exists()

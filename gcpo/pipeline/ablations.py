@@ -543,8 +543,104 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
     ]
 
 
+BUDGET_TARGETS: tuple[tuple[int, float], ...] = ((4_000_000, 85.0), (10_000_000, 95.0))
+"""the sample-efficiency targets the budget section checks: (budget [steps], NMR success % that
+every seed must reach at that budget or a smaller one)"""
+
+
+@dataclass
+class BudgetPoint:
+    """GCPO's evaluation at one budget of one run: per seed (in the run's order), the NMR success
+    rate (a fraction), its number of evaluation goals and the mean length of successes."""
+
+    steps: int
+    success: list[float]
+    n_goals: list[int | None]
+    length: list[float | None]
+
+
+def budget_curve(run: Run, method: str = "gcpo") -> list[BudgetPoint]:
+    """The budget curve of ``run``'s ``method``: a point per checkpoint its evaluation measured
+    (``budget`` in each seed's metrics, ``train_gcpo.checkpoints``), then its final policy at
+    ``train_gcpo.ppo.total_steps``; empty when the run kept no checkpoints."""
+    m = run.metrics.get(f"metrics/evaluate/{method}.json")
+    per_seed = m.get("per_seed") if isinstance(m, Mapping) else None
+    if not isinstance(per_seed, Mapping) or not per_seed:
+        return []
+    seeds = [r for r in per_seed.values() if isinstance(r, Mapping)]
+    budgets = [r.get("budget") for r in seeds]
+    if not all(isinstance(b, Mapping) and b for b in budgets):
+        return []
+    keys = sorted((k for k in budgets[0] if str(k).isdigit()), key=int)
+
+    def point(steps: int, rows: Sequence[Mapping[str, Any]]) -> BudgetPoint:
+        return BudgetPoint(
+            steps=steps, success=[float(r.get("success_rate_nmr", float("nan"))) for r in rows],
+            n_goals=[int(r["n_goals"]) if isinstance(r.get("n_goals"), (int, float)) else None for r in seeds],
+            length=[float(r["mean_length"]) if isinstance(r.get("mean_length"), (int, float)) else None for r in rows],
+        )
+
+    curve = [point(int(k), [b.get(k, {}) for b in budgets]) for k in keys]
+    total = run.params.get("train_gcpo.ppo.total_steps")
+    if isinstance(total, int):
+        curve.append(point(total, seeds))
+    return curve
+
+
+def _budget_ci(pt: BudgetPoint) -> tuple[float, float] | None:
+    if any(n is None for n in pt.n_goals) or any(math.isnan(v) for v in pt.success):
+        return None
+    lo, hi = success_interval(pt.success, [int(n) for n in pt.n_goals if n is not None])
+    return 100.0 * lo, 100.0 * hi
+
+
+def _steps_label(steps: int) -> str:
+    return f"{steps / 1e6:g}M"
+
+
+def budget_section(runs: Sequence[Run]) -> list[str]:
+    """GCPO's NMR success against its training budget, per run that kept checkpoints
+    (:func:`budget_curve`), with :data:`BUDGET_TARGETS` checked on every seed."""
+    lines = ["| run | budget | GCPO NMR % | per seed | mean length of successes |", "|---|---|---|---|---|"]
+    checks, used = [], []
+    for r in runs:
+        curve = budget_curve(r)
+        if not curve:
+            continue
+        used.append(r)
+        for pt in curve:
+            mean, std = mean_std([100.0 * v for v in pt.success])
+            per_seed = " / ".join(f"{100.0 * v:.1f}" for v in pt.success)
+            length = mean_std(pt.length)[0]
+            lines.append(f"| `{r.name}` | {_steps_label(pt.steps)} | {mean:.2f} ± {std:.2f} {fmt_ci(_budget_ci(pt))} | "
+                         f"{per_seed} | {length:.1f} |")
+        for steps, target in BUDGET_TARGETS:
+            reached = [pt for pt in curve if pt.steps <= steps]
+            best = max((min(100.0 * v for v in pt.success) for pt in reached), default=None)
+            if best is None:
+                checks.append(f"- `{r.name}`: ≥ {target:g} % on every seed by {_steps_label(steps)} steps: not measured "
+                              f"(no budget ≤ {_steps_label(steps)})")
+            else:
+                checks.append(f"- `{r.name}`: ≥ {target:g} % on every seed by {_steps_label(steps)} steps: "
+                              f"{'yes' if best >= target else 'no'} (the weakest seed's best: {best:.1f} %)")
+    return [
+        "## Budget curve",
+        "",
+        "GCPO's NMR success % on the evaluation goals against its training budget, from runs that kept "
+        "checkpoints (`train_gcpo.checkpoints`; the policy kept at S steps is the policy a run with "
+        "`train_gcpo.ppo.total_steps = S` ends with): mean ± std over seeds [95 % interval], then per seed.",
+        "",
+        *(lines if used else [*lines, "| – | – | not run | – | – |"]),
+        "",
+        *checks,
+        *([""] if checks else []),
+        _used(used),
+    ]
+
+
 def ablation_sections(runs: Sequence[Run], labels: Mapping[str, str],
                       paper_table2: Mapping[str, Mapping[int, tuple[float, float]]]) -> list[str]:  # fmt: skip
     """The report's ablation sections, in its order, separated by blank lines."""
-    return [*demonstrator_section(runs), "", *levels_section(runs, labels, paper_table2), "", *table3_section(runs), "",
+    return [*demonstrator_section(runs), "", *budget_section(runs), "", *levels_section(runs, labels, paper_table2), "",
+            *table3_section(runs), "",
             *table8_section(runs), "", *framestack_section(runs, labels), "", *table7_section(runs)]

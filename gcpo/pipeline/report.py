@@ -1,5 +1,6 @@
 """Stage ``report``: ``reports/results.md``, our Table 2 (mean +- std over seeds) beside the
-paper's, the paper's ordering checked on our numbers, and the figures."""
+paper's, the paper's ordering checked on our numbers, and the figures (the stages' own, and the
+budget curve of the runs that kept checkpoints)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from gcpo.config import EnvParams
 from gcpo.files import InputError, atomic_write, read_json
-from gcpo.pipeline.ablations import Run, ablation_sections, fmt_ci, mean_std
+from gcpo.pipeline.ablations import BudgetPoint, Run, ablation_sections, budget_curve, fmt_ci, mean_std
 from gcpo.pipeline.common import DEMONSTRATOR, EVAL_METHODS
 from gcpo.quality import success_interval
 
@@ -152,6 +153,30 @@ def results_table(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, float]
     return "\n".join(lines)
 
 
+BUDGET_FIGURE = "budget_curve"
+"""the report's own figure (``.png``) and its plot data (``.csv``, for ``dvc plots``) in ``figures/``"""
+
+
+def budget_figure(curves: Sequence[tuple[str, Sequence[BudgetPoint]]], figdir: Path) -> str | None:
+    """GCPO's NMR success against the training budget, a line per run (its seeds' mean, each seed
+    thin), as ``figdir/budget_curve.png`` with its rows in ``budget_curve.csv``; its Markdown link,
+    or None (and both files removed) when no run kept checkpoints."""
+    from gcpo.figures import plot_budget_curve
+    from gcpo.files import write_csv
+
+    png, csv = figdir / f"{BUDGET_FIGURE}.png", figdir / f"{BUDGET_FIGURE}.csv"
+    if not curves:
+        png.unlink(missing_ok=True)
+        csv.unlink(missing_ok=True)
+        return None
+    rows = [{"run": name, "seed": i, "steps": pt.steps, "success_rate_nmr": v}
+            for name, curve in curves for pt in curve for i, v in enumerate(pt.success)]  # fmt: skip
+    write_csv(csv, rows, ["run", "seed", "steps", "success_rate_nmr"])
+    plot_budget_curve([(name, [pt.steps for pt in c], [pt.success for pt in c]) for name, c in curves], png)
+    caption = "GCPO: NMR success against the training budget (runs that kept checkpoints)"
+    return f"![{caption}](figures/{png.name})\n\n*{caption}*\n"
+
+
 def evaluation_rows(metrics_dir: str | Path, demos: int) -> list[dict[str, Any]]:
     """One row per (method, seed) of the evaluation metrics under ``metrics_dir`` (``evaluate/<method>.json``;
     a method without one is left out), labelled with the demonstration level ``demos``; a corrupt
@@ -193,6 +218,9 @@ def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds:
             links.append(f"![{caption}](figures/{dst.name})\n\n*{caption}*\n")
         else:
             dst.unlink(missing_ok=True)
+    budget = budget_figure([(r.name, c) for r in runs if (c := budget_curve(r))], figdir)
+    if budget is not None:
+        links.append(budget)
     n_goals = rows[0]["n_goals"] if rows else 0
     names = {r["demonstrator"] for r in rows if r["method"] == DEMONSTRATOR and r.get("demonstrator")}
     pid = next(iter(names)) if len(names) == 1 else None  # the F-16's PID (a task's demonstrator has no name)

@@ -70,3 +70,38 @@ def test_the_evaluation_measures_each_checkpoint_as_a_final_policy(runs):
     b = long["budget"][str(ROLLOUT)]
     assert (b["success_rate_nmr"], b["success_rate_mr"]) == (one["success_rate_nmr"], one["success_rate_mr"])
     assert b["mean_length"] == one["mean_length"] or (b["mean_length"] != b["mean_length"] and one["mean_length"] != one["mean_length"])
+
+
+@pytest.mark.slow
+def test_the_evaluate_stage_refuses_seeds_with_different_checkpoints_and_reports_the_budget(runs, tmp_path):
+    import json
+    import shutil
+    import subprocess
+    import sys
+
+    import yaml
+
+    from gcpo.repo import PROJECT, override
+
+    params = override(yaml.safe_load((PROJECT / "params.yaml").read_text()),
+                      {"seeds": [0, 1], "env": {"max_episode_steps": 40}, "evaluate": {"n_goals": 4, "n_envs": 2}})
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    models = tmp_path / "models"
+    shutil.copytree(runs["long"], models / "seed_0")
+    shutil.copytree(runs["plain"], models / "seed_1")
+    cmd = [sys.executable, str(PROJECT / "stages" / "evaluate.py"), "--method", "gcpo", "--params",
+           str(tmp_path / "params.yaml"), "--models", str(models), "--metrics", str(tmp_path / "m.json"),
+           "--plots", str(tmp_path / "plots")]  # fmt: skip
+    p = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    err = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert p.returncode == 2 and len(err) == 1, p.stderr[-2000:]
+    assert "the seeds hold different checkpoints" in err[0] and "allowed: the same budgets in every seed" in err[0]
+    assert not (tmp_path / "m.json").exists()
+    shutil.rmtree(models / "seed_1")
+    shutil.copytree(runs["long"], models / "seed_1")
+    p = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    m = json.loads((tmp_path / "m.json").read_text())
+    assert sorted(m["budget"], key=int) == [str(ROLLOUT), str(ROLLOUT + 10)]
+    assert m["budget"][str(ROLLOUT)]["success_rate_nmr_std"] == 0.0  # the same policy in both seeds
+    assert m["per_seed"]["0"]["budget"] == m["per_seed"]["1"]["budget"]
