@@ -105,3 +105,29 @@ def test_the_evaluate_stage_refuses_seeds_with_different_checkpoints_and_reports
     assert sorted(m["budget"], key=int) == [str(ROLLOUT), str(ROLLOUT + 10)]
     assert m["budget"][str(ROLLOUT)]["success_rate_nmr_std"] == 0.0  # the same policy in both seeds
     assert m["per_seed"]["0"]["budget"] == m["per_seed"]["1"]["budget"]
+
+
+@pytest.mark.slow
+def test_the_budget_breakdown_benchmark_reads_every_checkpoint_and_the_final_policy(runs, tmp_path):
+    import json
+    import shutil
+    import subprocess
+    import sys
+
+    import yaml
+
+    from gcpo.repo import PROJECT, override
+
+    params = override(yaml.safe_load((PROJECT / "params.yaml").read_text()), {"env": {"max_episode_steps": 40}})
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    shutil.copytree(runs["long"], tmp_path / "models" / "seed_0")
+    cmd = [sys.executable, str(PROJECT / "benchmarks" / "budget_breakdown.py"), "--models", str(tmp_path / "models"),
+           "--params", str(tmp_path / "params.yaml"), "--n-goals", "6", "--n-envs", "3", "--final-steps",
+           str(3 * ROLLOUT), "--results-dir", str(tmp_path / "results")]  # fmt: skip
+    p = subprocess.run(cmd, cwd=PROJECT, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    budgets = json.loads((tmp_path / "results" / "budget_breakdown.json").read_text())["result"]["budgets"]
+    assert list(budgets) == [str(ROLLOUT), str(ROLLOUT + 10), str(3 * ROLLOUT)]
+    fig = budgets[str(ROLLOUT)]["seed_0"]
+    assert sum(fig["reasons"].values()) == 6 and 0.0 <= fig["success_rate_nmr"] <= fig["success_rate_mr"] <= 1.0
+    assert len(fig["success_by_abs_mu"]) == 3
