@@ -111,6 +111,7 @@ def test_a_run_fills_a_cell_when_it_changed_only_the_cells_keys_or_free_ones():
     r = _run("lv", {"pretrain_bc.demos": 0, "refine_demos.iterations": 3, "compute.env_workers": 2}, {})
     assert fills(r, {"pretrain_bc.demos": 0})  # iterations and compute are free
     assert not fills(r, {"pretrain_bc.demos": 2})
+    assert fills(_run("c", {"pretrain_bc.demos": 0, "train_gcpo.checkpoints": [800000]}, {}), {"pretrain_bc.demos": 0})
     r2 = _run("k", {"pretrain_bc.demos": 0, "train_gcpo.curriculum.kappa": 0.99}, {})
     assert not fills(r2, {"pretrain_bc.demos": 0})  # kappa changed too: not this cell
     assert fills(r2, {"pretrain_bc.demos": 0, "train_gcpo.curriculum.kappa": 0.99})

@@ -1,13 +1,15 @@
 """The report's ablation tables: the paper's Table 2 at every demonstration level, its Table 3
 (N x kappa per self-curriculum method), its Table 8 (demonstration quantity and goal
-distribution), its appendix F (frame stacking) and its Table 7 (Reach and PointMaze), each cell from a *run*: this workspace's pipeline run, or an experiment that
-``python -m gcpo.experiments collect`` kept in the experiments file (``reports/experiments.json``).
+distribution), its appendix F (frame stacking) and its Table 7 (Reach and PointMaze), beside
+GCPO against its demonstrator and GCPO's budget curve; each cell from a *run*: this workspace's
+pipeline run, or an experiment that ``python -m gcpo.experiments collect`` kept in the
+experiments file (``reports/experiments.json``).
 
 A run fills a cell when its params have the cell's values and every param it changed against the
 commit it was run from is one the cell names, or one that cannot change the cell's numbers
-(:data:`FREE_KEYS`: the speed knobs, and ``refine_demos.iterations``, since D^k is the same for
-any number of iterations >= k). A cell no run fills reads ``not run``. The paper's figures stand
-beside ours in each cell (``ours (paper)``).
+(:data:`FREE_KEYS`: the speed knobs, ``refine_demos.iterations``, since D^k is the same for any
+number of iterations >= k, and ``train_gcpo.checkpoints``). A cell no run fills reads ``not
+run``. The paper's figures stand beside ours in each cell (``ours (paper)``).
 """
 
 from __future__ import annotations
@@ -26,11 +28,12 @@ from gcpo.files import InputError, read_json
 from gcpo.pipeline.common import DEMONSTRATOR, EVAL_METHODS
 from gcpo.quality import success_interval
 
-FREE_KEYS: tuple[str, ...] = ("refine_demos.iterations",) + tuple(
+FREE_KEYS: tuple[str, ...] = ("refine_demos.iterations", "train_gcpo.checkpoints") + tuple(
     f"{section}.{key}" for section, keys in SPEED_KNOBS.items() for key in keys
 )
 """params a run may have changed without leaving the cell it fills: the speed knobs
-(:data:`gcpo.config.SPEED_KNOBS`) and the number of refinement iterations"""
+(:data:`gcpo.config.SPEED_KNOBS`), the number of refinement iterations and the checkpoints (a
+training's final policy is the same with or without them)"""
 
 PAPER_DEMOS: dict[int, dict[str, Any]] = {
     # the paper's Table 2 (demonstration columns) and appendix E: #traj, traj length, coverage %
