@@ -4,7 +4,7 @@ Gaussian noise against gSDE).
 
     python benchmarks/learning_curve.py [--steps N] [--chunk 400000] [--goals 200] [--seeds 0,1]
                                         [--config NAME=KEY=VALUE[,KEY=VALUE...]]... [--models models]
-                                        [--dry-run]
+                                        [--record-name learning_curve] [--dry-run]
 
 ``--config`` (repeatable) names a configuration and its overrides of the ``train_gcpo`` section
 of ``params.yaml``, keys relative to it, values in YAML (``--config lr1e-4=ppo.lr=0.0001``;
@@ -16,7 +16,8 @@ and configuration (all jobs in parallel, one per core) it builds the model exact
 as in the stage), and every ``--chunk`` steps and at the end evaluates the deterministic policy
 on the same ``--goals`` seeded goals of the desired space (seed 777, not the ``evaluate``
 stage's set). Prints one JSON object (also written to ``benchmarks/results/learning_curve.json``
-with the machine, ``record.py``): per configuration and seed, the NMR success and the termination
+with the machine, ``record.py``; ``--record-name NAME`` writes ``NAME.json`` instead, so that a
+tuning run keeps the baseline's record): per configuration and seed, the NMR success and the termination
 reasons at step 0 and after every chunk. Nothing under ``models/`` is written. ``--dry-run``
 validates the configurations and prints each one's ``train_gcpo`` section as JSON, running
 nothing (no models needed).
@@ -127,12 +128,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config", action="append", default=None,
                    help="NAME=KEY=VALUE[,KEY=VALUE...] overrides of train_gcpo (repeatable)")
     p.add_argument("--models", default=str(record.REPO / "models"), help="the pipeline's models folder")
+    p.add_argument("--record-name", default="learning_curve",
+                   help="name of the record (benchmarks/results/NAME.json; default: learning_curve)")
     p.add_argument("--dry-run", action="store_true",
                    help="print each configuration's validated train_gcpo section as JSON and stop")
     record.add_arguments(p)
     a = p.parse_args(argv)
     if (a.steps is not None and a.steps < 1) or a.chunk < 1 or a.goals < 1:
         p.error("--steps, --chunk and --goals must be >= 1")
+    if not a.record_name.startswith("learning_curve") or not a.record_name.replace("_", "").replace("-", "").isalnum():
+        p.error(f"--record-name {a.record_name!r}: a name starting with 'learning_curve', of letters, digits, '_' and '-'")
     from gcpo.config import ParamsError, to_dict
 
     try:
@@ -151,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in configs:
         finals = [r["curve"][-1]["success_nmr"] - r["curve"][0]["success_nmr"] for r in results if r["config"] == name]
         out[f"{name}_final_minus_start_points"] = [round(100 * x, 1) for x in finals]
-    record.save("learning_curve", out, a)
+    record.save(a.record_name, out, a)
     return 0
 
 

@@ -59,3 +59,10 @@ def test_bad_configurations_stop_before_anything_runs(config, message):
     assert p.returncode == 2, p.stdout + p.stderr
     assert message in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert p.stdout == ""
+
+
+@pytest.mark.parametrize("name", ["curve", "learning_curve/../x", "learning_curve x"])
+def test_a_record_name_outside_the_benchmark_is_refused(name):
+    p = subprocess.run([sys.executable, str(SCRIPT), "--record-name", name, "--dry-run"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert p.returncode == 2 and f"--record-name {name!r}" in p.stderr and "Traceback" not in p.stderr, p.stderr

@@ -23,15 +23,16 @@ WIDTHS = {"reach": (6, 3, 3), "pointmaze": (4, 2, 2)}  # observation, goal, acti
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1800)  # about 2 minutes on 2 idle cores; a loaded machine takes several times that
+@pytest.mark.timeout(1800)  # about 1.5 minutes on 2 idle cores; a loaded machine takes several times that
 @pytest.mark.parametrize("task", ["reach", "pointmaze"])
 def test_the_pipeline_runs_on_the_task(task, tmp_path):
     params = override(tiny_params(yaml.safe_load((PROJECT / "params.yaml").read_text())), TASK_TINY[task])
     d = tmp_path / "repo"
     env = make_pipeline_repo(d, params)
-    out = run_in(["dvc", "repro", "evaluate@bc", "evaluate@gcpo", "evaluate@sac_her_mega"], d, env, timeout=900)
-    assert {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value", "train_gcpo@gcpo",
-            "train_sac_her_mega", "evaluate@bc", "evaluate@gcpo", "evaluate@sac_her_mega"} <= stages_ran(out), out[-3000:]
+    targets = ["evaluate@bc", "evaluate@gcpo", "evaluate@sac_her_mega", "evaluate_demonstrator"]
+    out = run_in(["dvc", "repro", *targets], d, env, timeout=900)
+    assert {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value", "train_gcpo@gcpo", "train_sac_her_mega",
+            *targets} <= stages_ran(out), out[-3000:]
 
     # D^0: the task's demonstrator on every drawn goal, in the task's widths, recording the task
     demos = DemoSet.load(d / "data/demos/d0")
@@ -61,8 +62,12 @@ def test_the_pipeline_runs_on_the_task(task, tmp_path):
     lo, hi = np.array([a[2] for a in goal_axes(task)]), np.array([a[3] for a in goal_axes(task)])
     assert np.all(g >= lo - 1e-9) and np.all(g <= hi + 1e-9)
 
-    # the report's Table 7 row of this task and reward, from this run; no F-16 table cell
-    run_in(["dvc", "repro", "report"], d, env, timeout=900)
+    # the report's Table 7 row of this task and reward, from this run; no F-16 table cell. The
+    # report stage's command on the methods run here (the ablation variants' trainings, which
+    # `dvc repro report` would add, are the F-16 pipeline's test: the report leaves out a method
+    # without metrics, and the stage is the same on every task)
+    report_cmd = yaml.safe_load((d / "dvc.yaml").read_text())["stages"]["report"]["cmd"]
+    run_in(["bash", "-c", report_cmd], d, env, timeout=900)
     report = (d / "reports/results.md").read_text()
     # the task's own demonstrator on the same goals, by the same evaluator: it meets the task's reward
     demo = json.loads((d / "metrics/evaluate/demonstrator.json").read_text())
@@ -74,7 +79,7 @@ def test_the_pipeline_runs_on_the_task(task, tmp_path):
     assert "| BC | not run (17.08 ± 0.57) |" in report  # a task run fills no cell of the F-16's Table 2
     run_in(["git", "add", "-A"], d, env)
     run_in(["git", "commit", "-qm", "task run"], d, env)
-    assert "up to date" in run_in(["dvc", "status"], d, env).lower()  # the cache is trusted on a task too
+    assert "up to date" in run_in(["dvc", "status", *targets], d, env).lower()  # the cache is trusted on a task too
 
     # a refined set is the F-16's: one line naming the key
     bad = dict(params, pretrain_bc=dict(params["pretrain_bc"], demos=1))
