@@ -301,3 +301,30 @@ def test_the_budget_curve_has_a_row_per_checkpoint_then_the_final_policy_and_che
     lines = (tmp_path / "budget_curve.csv").read_text().splitlines()
     assert lines[0] == "run,seed,steps,success_rate_nmr" and len(lines) == 1 + 3 * 2
     assert budget_figure([], tmp_path) is None and not (tmp_path / "budget_curve.png").exists()
+
+
+def test_the_curriculum_arms_are_ranked_against_uniform_goals_only_when_the_intervals_separate():
+    from gcpo.pipeline.ablations import curriculum_section
+
+    base = _run("this run (params.yaml)", {}, {"metrics/evaluate/gcpo.json": _evals([0.54, 0.66], [160.0, 160.0]),
+                                              "metrics/evaluate/gcpo_no_curriculum.json": _evals([0.6, 0.54], [170.0, 170.0])})
+    buffer = _run("buffer", {"train_gcpo.curriculum.candidates": "buffer", "compute.env_workers": 2},
+                  {"metrics/evaluate/gcpo.json": _evals([0.465, 0.456], [180.0, 180.0])})
+    rig = _run("rig", {"train_gcpo.curriculum.sampler": "rig", "train_gcpo.curriculum.n_eval_goals": 96},
+               {"metrics/evaluate/gcpo.json": _evals([0.58, 0.6], [150.0, 150.0])})
+    other = _run("d0", {"pretrain_bc.demos": 0, "train_gcpo.curriculum.candidates": "buffer"},  # another level
+                 {"metrics/evaluate/gcpo.json": _evals([0.9, 0.9], [150.0, 150.0])})
+    base.params["train_gcpo.curriculum.candidates"] = "mixture"
+    lines = curriculum_section([base, buffer, rig, other])
+    rows = [ln for ln in lines if ln.startswith("| ") and "`" in ln]
+    assert [r.split(" | ")[1] for r in rows] == ["`this run (params.yaml)`"] * 2 + ["`buffer`", "`rig`"]
+    assert rows[0].startswith("| uniform (GCPO w/o curriculum) |") and rows[0].endswith("| 60.0 / 54.0 | – |")
+    assert rows[1].startswith("| MEGA, candidates from the mixture, N 32, κ 0.9 |")
+    assert rows[1].endswith("| 54.0 / 66.0 | not ranked (+3.00 points; the intervals overlap) |")
+    assert rows[2].startswith("| MEGA, candidates from the buffer, N 32, κ 0.9 | `buffer` | 46.05 ± 0.45 [")
+    assert rows[2].endswith("| below (-10.95 points; the intervals separate) |")
+    assert rows[3].startswith("| RIG, N 96, κ 0.9 |") and "not ranked" in rows[3]
+    assert lines[-1] == "Runs: `this run (params.yaml)`, `buffer`, `rig`."
+    # without this run's uniform arm there is nothing to rank against
+    alone = curriculum_section([_run("x", {}, {"metrics/evaluate/gcpo.json": _evals([0.5], [150.0])})])
+    assert "| – | – | not run | – | – |" in alone and alone[-1] == "Runs: none yet."

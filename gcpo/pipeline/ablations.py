@@ -546,6 +546,74 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
     ]
 
 
+CURRICULUM_PREFIX = "train_gcpo.curriculum."
+"""the keys the curriculum section's arms may differ in"""
+
+
+def _only_curriculum_differs(run: Run, base: Run) -> bool:
+    """Whether ``run`` ran with ``base``'s params but for ``train_gcpo.curriculum`` and
+    :data:`FREE_KEYS` (a key only one of them has differs)."""
+    for k in set(run.params) | set(base.params):
+        if k.startswith(CURRICULUM_PREFIX) or _free(k):
+            continue
+        if k not in run.params or k not in base.params or not _same(run.params[k], base.params[k]):
+            return False
+    return True
+
+
+def _arm_label(run: Run) -> str:
+    """The behavioural goals of ``run``'s GCPO, from its curriculum params."""
+    p = run.params
+    sampler = str(p.get(f"{CURRICULUM_PREFIX}sampler", "mega"))
+    if sampler == "none":
+        return "uniform (sampler none)"
+    label = SAMPLER_LABELS.get(sampler, sampler)
+    if sampler == "mega":
+        label += f", candidates from the {p.get(f'{CURRICULUM_PREFIX}candidates', 'mixture')}"
+    return f"{label}, N {p.get(f'{CURRICULUM_PREFIX}n_eval_goals')}, κ {p.get(f'{CURRICULUM_PREFIX}kappa')}"
+
+
+def _against(ci: tuple[float, float] | None, mean: float, ref_ci: tuple[float, float] | None, ref: float) -> str:
+    """An arm against the reference arm: ranked only when the 95 % intervals separate."""
+    if ci is None or ref_ci is None:
+        return "not ranked (no interval)"
+    if ci[0] <= ref_ci[1] and ref_ci[0] <= ci[1]:
+        return f"not ranked ({mean - ref:+.2f} points; the intervals overlap)"
+    return f"{'above' if mean > ref else 'below'} ({mean - ref:+.2f} points; the intervals separate)"
+
+
+def curriculum_section(runs: Sequence[Run]) -> list[str]:
+    """GCPO's NMR success per source of behavioural goals: the first run's GCPO and GCPO w/o
+    curriculum (uniform goals), and every other run on the F-16 that differs from the first only in
+    ``train_gcpo.curriculum`` (and :data:`FREE_KEYS`); each arm against uniform goals, ranked only
+    when the 95 % intervals separate."""
+    head = ["## Self-curriculum arms", "",
+            "GCPO's NMR success % on the evaluation goals per source of behavioural goals (mean ± std over seeds "
+            "[95 % interval]): this run's GCPO and GCPO w/o curriculum (uniform goals on the desired space), and "
+            "the experiments that differ from this run only in `train_gcpo.curriculum` (the sampler, MEGA's "
+            "candidates, N, κ, the mixture). Each arm is ranked against uniform goals only when the two "
+            "intervals separate.", "",
+            "| behavioural goals | run | GCPO NMR % | per seed | against uniform goals |", "|---|---|---|---|---|"]
+    base = runs[0] if runs and runs[0].params.get("env.task", "vvc") == "vvc" else None
+    ref = seed_stat(base, "gcpo_no_curriculum") if base is not None else None
+    if base is None or ref is None:
+        return [*head, "| – | – | not run | – | – |", "", _used([])]
+    ref_ci = success_ci(base, "gcpo_no_curriculum")
+
+    def row(label: str, run: Run, method: str, verdict: str) -> str:
+        per_seed = " / ".join(f"{100.0 * v:.1f}" for v, _ in _per_seed(run, method, "success_rate_nmr"))
+        return f"| {label} | `{run.name}` | {_ours(run, method)} | {per_seed} | {verdict} |"
+
+    lines, used = [row("uniform (GCPO w/o curriculum)", base, "gcpo_no_curriculum", "–")], [base]
+    for r in runs:
+        stat = seed_stat(r, "gcpo")
+        if stat is None or (r is not base and not _only_curriculum_differs(r, base)):
+            continue
+        used.append(r)
+        lines.append(row(_arm_label(r), r, "gcpo", _against(success_ci(r, "gcpo"), stat[0], ref_ci, ref[0])))
+    return [*head, *lines, "", _used(used)]
+
+
 BUDGET_TARGETS: tuple[tuple[int, float], ...] = ((4_000_000, 85.0), (10_000_000, 95.0))
 """the sample-efficiency targets the budget section checks: (budget [steps], NMR success % that
 every seed must reach at that budget or a smaller one)"""
@@ -644,6 +712,7 @@ def budget_section(runs: Sequence[Run]) -> list[str]:
 def ablation_sections(runs: Sequence[Run], labels: Mapping[str, str],
                       paper_table2: Mapping[str, Mapping[int, tuple[float, float]]]) -> list[str]:  # fmt: skip
     """The report's ablation sections, in its order, separated by blank lines."""
-    return [*demonstrator_section(runs), "", *budget_section(runs), "", *levels_section(runs, labels, paper_table2), "",
+    return [*demonstrator_section(runs), "", *budget_section(runs), "", *curriculum_section(runs), "",
+            *levels_section(runs, labels, paper_table2), "",
             *table3_section(runs), "",
             *table8_section(runs), "", *framestack_section(runs, labels), "", *table7_section(runs)]
