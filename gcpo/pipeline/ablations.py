@@ -191,6 +191,12 @@ def fmt_ci(ci: tuple[float, float] | None) -> str:
     return "–" if ci is None else f"[{ci[0]:.1f}, {ci[1]:.1f}]"
 
 
+def intervals_overlap(a: tuple[float, float], b: tuple[float, float]) -> bool:
+    """Whether two intervals ``(lo, hi)`` share a point: two methods whose 95 % intervals overlap
+    are not ranked."""
+    return a[0] <= b[1] and b[0] <= a[1]
+
+
 def seed_stat(run: Run, method: str, key: str = "success_rate_nmr") -> tuple[float, float, int] | None:
     """Mean, population std and count over the seeds of ``run``'s evaluation of ``method``
     (success rates in %); None when it has none."""
@@ -577,7 +583,7 @@ def _against(ci: tuple[float, float] | None, mean: float, ref_ci: tuple[float, f
     """An arm against the reference arm: ranked only when the 95 % intervals separate."""
     if ci is None or ref_ci is None:
         return "not ranked (no interval)"
-    if ci[0] <= ref_ci[1] and ref_ci[0] <= ci[1]:
+    if intervals_overlap(ci, ref_ci):
         return f"not ranked ({mean - ref:+.2f} points; the intervals overlap)"
     return f"{'above' if mean > ref else 'below'} ({mean - ref:+.2f} points; the intervals separate)"
 

@@ -13,7 +13,9 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from gcpo.config import EnvParams
 from gcpo.files import InputError, atomic_write, read_json
-from gcpo.pipeline.ablations import BudgetPoint, Run, ablation_sections, budget_curve, fmt_ci, mean_std
+from gcpo.pipeline.ablations import (
+    BudgetPoint, Run, ablation_sections, budget_curve, fmt_ci, intervals_overlap, mean_std,
+)
 from gcpo.pipeline.common import DEMONSTRATOR, EVAL_METHODS
 from gcpo.quality import success_interval
 
@@ -111,7 +113,7 @@ def ordering_checks(agg: Mapping[tuple[str, int], Mapping[str, tuple[float, floa
     if g is not None and gnc is not None and ci_g is not None and ci_n is not None:
         diff = abs(g[0] - gnc[0])
         both = f"GCPO {fmt_ci(ci_g)}, GCPO w/o curriculum {fmt_ci(ci_n)}"
-        if ci_g[0] <= ci_n[1] and ci_n[0] <= ci_g[1]:
+        if intervals_overlap(ci_g, ci_n):
             lines.append(f"GCPO and GCPO w/o curriculum differ by {diff:.2f} points; their 95 % intervals overlap ({both}): not ranked")
         else:
             better = "GCPO" if g[0] > gnc[0] else "GCPO w/o curriculum"
