@@ -285,13 +285,18 @@ def _budget_run(name: str, total: int, finals: list[float], points: dict[int, li
 def test_the_budget_curve_has_a_row_per_checkpoint_then_the_final_policy_and_checks_the_targets(tmp_path):
     long = _budget_run("long", 10_000_000, [0.96, 0.95], {1_600_000: [0.5, 0.4], 4_000_000: [0.86, 0.84]})
     plain = _run("plain", {}, {"metrics/evaluate/gcpo.json": _evals([0.5, 0.5], [150.0, 150.0])})  # no checkpoints
-    text = "\n".join(ablation_sections([plain, long], METHOD_LABELS, PAPER_TABLE2_NMR))
+    short = _budget_run("short", 4_000_000, [0.88, 0.87], {1_600_000: [0.85, 0.80]})  # stopped at 4M
+    text = "\n".join(ablation_sections([plain, long, short], METHOD_LABELS, PAPER_TABLE2_NMR))
     rows = [ln for ln in text.splitlines() if ln.startswith("| `long` |")]
     assert [r.split(" | ")[1] for r in rows] == ["1.6M", "4M", "10M"]
     assert rows[0].split(" | ")[2].startswith("45.00 ± 5.00 [") and rows[0].split(" | ")[3] == "50.0 / 40.0"
     assert rows[2].endswith("| 96.0 / 95.0 | 150.0 |")
     assert "- `long`: ≥ 85 % on every seed by 4M steps: no (the weakest seed's best: 84.0 %)" in text
     assert "- `long`: ≥ 95 % on every seed by 10M steps: yes (the weakest seed's best: 95.0 %)" in text
+    # a run that stopped short of a budget, below its target, did not show that it misses it there
+    assert "- `short`: ≥ 85 % on every seed by 4M steps: yes (the weakest seed's best: 87.0 %)" in text
+    assert ("- `short`: ≥ 95 % on every seed by 10M steps: not measured (the run stopped at 4M; the weakest seed's "
+            "best there: 87.0 %)") in text
     assert "`plain`" not in text.split("## Budget curve")[1].split("## Table 2")[0]
 
     from gcpo.pipeline.report import budget_figure

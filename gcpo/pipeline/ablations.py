@@ -694,9 +694,13 @@ def budget_section(runs: Sequence[Run]) -> list[str]:
         for steps, target in BUDGET_TARGETS:
             reached = [pt for pt in curve if pt.steps <= steps]
             best = max((min(100.0 * v for v in pt.success) for pt in reached), default=None)
+            last = max(pt.steps for pt in curve)
             if best is None:
                 checks.append(f"- `{r.name}`: ≥ {target:g} % on every seed by {_steps_label(steps)} steps: not measured "
                               f"(no budget ≤ {_steps_label(steps)})")
+            elif best < target and last < steps:  # below the target where it stopped, short of the budget
+                checks.append(f"- `{r.name}`: ≥ {target:g} % on every seed by {_steps_label(steps)} steps: not measured "
+                              f"(the run stopped at {_steps_label(last)}; the weakest seed's best there: {best:.1f} %)")
             else:
                 checks.append(f"- `{r.name}`: ≥ {target:g} % on every seed by {_steps_label(steps)} steps: "
                               f"{'yes' if best >= target else 'no'} (the weakest seed's best: {best:.1f} %)")
