@@ -54,6 +54,7 @@ TINY: dict[str, Any] = {
         "n_workers": 1,
         "chunk_size": 16,
         "ppo": {"total_steps": 1024, "n_envs": 4, "n_steps": 256, "batch_size": 512},
+        "eval_goals": 8,
     },
     "pretrain_bc": {"epochs": 3, "eval_goals": 8},
     "warmup_value": {"max_steps": 2048, "n_envs": 4, "n_steps": 256, "batch_size": 512},

@@ -18,7 +18,10 @@
 # GCPO_TINY_EXTRA (a JSON params override merged over gcpo.repo.TINY and this script's own),
 # NA / NB / KAPPAS (the grid), JOBS (queue workers per machine, default 2), BASE_TARGETS (the
 # stages the base run reproduces, default: the whole pipeline; evaluate@gcpo is the main chain,
-# after which dvc exp apply names the never-run stages' outputs as missing).
+# after which dvc exp apply names the never-run stages' outputs as missing), BASE_CACHE (a DVC cache
+# directory for origin's base run, e.g. the cache of an earlier run of the same params: DVC's
+# run-cache then restores its stages instead of running them; default: origin's own new cache;
+# the machines and the analyst always have their own).
 set -euo pipefail
 
 PROJECT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -69,6 +72,7 @@ mkdir -p "$WORK/dvc-remote"
 cd "$WORK/origin"
 git remote add origin "$WORK/remote.git"
 dvc remote add -q -d shared "$WORK/dvc-remote"
+if [[ -n "${BASE_CACHE:-}" ]]; then dvc cache dir --local "$BASE_CACHE"; fi  # untracked: no clone inherits it
 git add .dvc/config && git commit -qm "the shared DVC remote"
 
 say "the base pipeline, once: dvc repro ${BASE_TARGETS:-(all of it)}, then git push + dvc push"

@@ -2,8 +2,8 @@
 nothing and damages nothing; a killed stage leaves nothing a later run would trust.
 
 The params-file cases run through :func:`gcpo.config.read_params` / :func:`load_section` (what
-every stage calls first); a sample of them, and every input-file case, also through the stage
-scripts themselves in a subprocess.
+every stage calls first), and a sample of them through every stage script in a subprocess; the
+input-file cases through the stage scripts' ``main`` in this process.
 """
 
 from __future__ import annotations
@@ -214,6 +214,29 @@ def _stage(tmp_path: Path, stage: str, params: Path, *extra: str, timeout: float
     return subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=timeout)
 
 
+def _stage_here(tmp_path: Path, stage: str, params: Path, *extra: str) -> subprocess.CompletedProcess:
+    """:func:`_stage` in this process: the script's ``main(argv)`` from ``tmp_path``, its stderr
+    captured (the cases below stop before any work; a fresh process per case would spend its
+    seconds on imports)."""
+    import contextlib
+    import importlib.util
+    import io
+
+    args = [a.format(t=tmp_path) for a in STAGES[stage]]
+    argv = ["--params", str(params), *args, *extra]
+    spec = importlib.util.spec_from_file_location(f"_stage_{stage}", ROOT / "stages" / f"{stage}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    err, cwd = io.StringIO(), os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        with contextlib.redirect_stderr(err):
+            code = module.main(argv)
+    finally:
+        os.chdir(cwd)
+    return subprocess.CompletedProcess(argv, code, "", err.getvalue())
+
+
 def _assert_one_line(p: subprocess.CompletedProcess, *needles: str) -> None:
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert p.returncode == 2, p.stderr[-2000:]
@@ -259,29 +282,29 @@ def test_stages_name_missing_or_corrupt_inputs(tmp_path):
     params = _write(tmp_path, tiny_params(BASE))
     keep = {"params.yaml"}
     # missing folders
-    _assert_one_line(_stage(tmp_path, "refine_demos", params), "--d0", "does not exist")
-    _assert_one_line(_stage(tmp_path, "pretrain_bc", params), "--demos", "does not exist")
-    _assert_one_line(_stage(tmp_path, "warmup_value", params), "--bc", "does not exist")
-    _assert_one_line(_stage(tmp_path, "train_gcpo", params), "--init", "does not exist")
-    _assert_one_line(_stage(tmp_path, "evaluate", params), "--models", "does not exist")
-    _assert_one_line(_stage(tmp_path, "report", params), "--metrics", "does not exist")
+    _assert_one_line(_stage_here(tmp_path, "refine_demos", params), "--d0", "does not exist")
+    _assert_one_line(_stage_here(tmp_path, "pretrain_bc", params), "--demos", "does not exist")
+    _assert_one_line(_stage_here(tmp_path, "warmup_value", params), "--bc", "does not exist")
+    _assert_one_line(_stage_here(tmp_path, "train_gcpo", params), "--init", "does not exist")
+    _assert_one_line(_stage_here(tmp_path, "evaluate", params), "--models", "does not exist")
+    _assert_one_line(_stage_here(tmp_path, "report", params), "--metrics", "does not exist")
     _nothing_written(tmp_path, keep)
     # a demos root without the chosen set: blames pretrain_bc.demos, not --demos
     (tmp_path / "demos").mkdir()
     keep.add("demos")
-    _assert_one_line(_stage(tmp_path, "pretrain_bc", params), "pretrain_bc.demos = 1 names")
+    _assert_one_line(_stage_here(tmp_path, "pretrain_bc", params), "pretrain_bc.demos = 1 names")
     # a fraction that keeps fewer than 2 demonstrations, then a truncated demonstration set
     _demo_set(tmp_path / "demos" / "d0")
     few = _with("pretrain_bc.fraction", 0.01, _with("pretrain_bc.demos", 0, tiny_params(BASE)))
-    _assert_one_line(_stage(tmp_path, "pretrain_bc", _write(tmp_path, few)), "pretrain_bc.fraction = 0.01 keeps 1 of the")
+    _assert_one_line(_stage_here(tmp_path, "pretrain_bc", _write(tmp_path, few)), "pretrain_bc.fraction = 0.01 keeps 1 of the")
     d0 = _with("pretrain_bc.demos", 0, tiny_params(BASE))
     many = _with("pretrain_bc.count", 50, d0)  # the set holds 3
-    _assert_one_line(_stage(tmp_path, "pretrain_bc", _write(tmp_path, many)), "pretrain_bc.count = 50, but 3", "allowed: 0")
+    _assert_one_line(_stage_here(tmp_path, "pretrain_bc", _write(tmp_path, many)), "pretrain_bc.count = 50, but 3", "allowed: 0")
     none = _with("pretrain_bc.goals", {"v": None, "mu": None, "chi": [90.0, 90.0]}, d0)
-    _assert_one_line(_stage(tmp_path, "pretrain_bc", _write(tmp_path, none)), "pretrain_bc.goals = {'chi': [90.0, 90.0]} keeps 0")
+    _assert_one_line(_stage_here(tmp_path, "pretrain_bc", _write(tmp_path, none)), "pretrain_bc.goals = {'chi': [90.0, 90.0]} keeps 0")
     npz = tmp_path / "demos" / "d0" / "demos.npz"
     npz.write_bytes(npz.read_bytes()[: npz.stat().st_size // 2])
-    _assert_one_line(_stage(tmp_path, "pretrain_bc", _write(tmp_path, _with("pretrain_bc.demos", 0, tiny_params(BASE)))), str(npz))
+    _assert_one_line(_stage_here(tmp_path, "pretrain_bc", _write(tmp_path, _with("pretrain_bc.demos", 0, tiny_params(BASE)))), str(npz))
     params = _write(tmp_path, tiny_params(BASE))
     # garbage models; seeds naming a seed the models lack
     for name, rel, stage in [("bc", "seed_0/policy.pt", "warmup_value"), ("warm", "seed_0/model.zip", "train_gcpo"),
@@ -290,15 +313,15 @@ def test_stages_name_missing_or_corrupt_inputs(tmp_path):
         f.parent.mkdir(parents=True)
         f.write_bytes(os.urandom(512))
         keep.add(name)
-        _assert_one_line(_stage(tmp_path, stage, params), str(f))
+        _assert_one_line(_stage_here(tmp_path, stage, params), str(f))
     two = _write(tmp_path, {**tiny_params(BASE), "seeds": [0, 7]})
-    _assert_one_line(_stage(tmp_path, "evaluate", two), "names seed 7", "no seed_7", "holds seeds [0]")
+    _assert_one_line(_stage_here(tmp_path, "evaluate", two), "names seed 7", "no seed_7", "holds seeds [0]")
     # metrics that are not JSON
     bad = tmp_path / "metrics" / "evaluate" / "bc.json"
     bad.parent.mkdir(parents=True)
     bad.write_text("{not json")
     keep.add("metrics")
-    _assert_one_line(_stage(tmp_path, "report", params), str(bad), "is not valid JSON")
+    _assert_one_line(_stage_here(tmp_path, "report", params), str(bad), "is not valid JSON")
     _nothing_written(tmp_path, keep)
 
 

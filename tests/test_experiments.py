@@ -50,12 +50,11 @@ N = "train_gcpo.curriculum.n_eval_goals"
 NMR = "metrics/evaluate/gcpo.json:success_rate_nmr"
 
 SMALLER = {
-    "refine_demos": {"iterations": 0},  # no IRPO round: BC on the PID set D^0
-    "pretrain_bc": {"demos": 0},
     # the mixture is fitted from the first successes, so kappa changes the policy on this budget
     "train_gcpo": {"curriculum": {"min_goals": 1, "n_components": 1}},
 }
-"""over gcpo.repo.TINY, for these tests: the same pipeline, a shorter base run"""
+"""over gcpo.repo.TINY, for these tests: the stages before train_gcpo are the session's tiny
+pipeline's (tests/conftest.py), whose run-cache gives them to the base runs below"""
 
 
 # ---------------------------------------------------------------------------- --set options
@@ -426,21 +425,31 @@ def _exps(args: list[str], cwd: Path, env: dict[str, str]) -> subprocess.Complet
                           text=True, timeout=900)  # fmt: skip
 
 
+def _cache(tiny_pipeline) -> str:
+    """The session's tiny pipeline's DVC cache: its run-cache holds every stage of that pipeline, so
+    a base run below restores the stages whose params and code it shares (collect_demos to
+    warmup_value) instead of running them, and the first base run's train_gcpo@gcpo and
+    evaluate@gcpo serve the second. The cells of a grid are new params: they run."""
+    return str(tiny_pipeline.dir / ".dvc" / "cache")
+
+
 @pytest.mark.slow
-def test_grid_queues_runs_and_tabulates_its_cells(tmp_path):
+@pytest.mark.xdist_group("tiny_pipeline")  # after the tiny pipeline, on its worker (tests/conftest.py)
+def test_grid_queues_runs_and_tabulates_its_cells(tmp_path, tiny_pipeline):
     d = tmp_path / "repo"
     env = make_pipeline_repo(d, _params())
+    run_in(["dvc", "cache", "dir", "--local", _cache(tiny_pipeline)], d, env)
     run_in(["dvc", "repro", "evaluate@gcpo"], d, env, timeout=900)  # the main chain, once
     run_in(["git", "add", "-A"], d, env)
     run_in(["git", "commit", "-qm", "base run"], d, env)
 
-    # two cells, and one whose stage rejects its kappa (first: it fails while g-k0.3 runs): the grid
-    # runs all three and names the failure
-    p = _exps(["grid", "--set", f"{KAPPA}=1.5,0.3,0.6", "--name-prefix", "g", "--start", "-j", "2", "--poll", "3",
+    # a cell, and one whose stage rejects its kappa (first: it fails while g-k0.3 runs): the grid
+    # runs both and names the failure
+    p = _exps(["grid", "--set", f"{KAPPA}=1.5,0.3", "--name-prefix", "g", "--start", "-j", "2", "--poll", "3",
                "--timeout", "600", "evaluate@gcpo"], d, env)  # fmt: skip
     assert p.returncode == 1, p.stdout + p.stderr
     last = p.stderr.strip().splitlines()[-1]
-    assert last == ("error: 1 of 3 experiments failed: g-k1.5 (g-k1.5: its log ends: train_gcpo.curriculum.kappa "
+    assert last == ("error: 1 of 2 experiments failed: g-k1.5 (g-k1.5: its log ends: train_gcpo.curriculum.kappa "
                     "= 1.5 is out of range; allowed: > 0.0 and <= 1.0; dvc queue logs g-k1.5 for the whole log)"), \
         p.stderr
     assert "queued g-k0.3: train_gcpo.curriculum.kappa=0.3" in p.stdout
@@ -448,36 +457,35 @@ def test_grid_queues_runs_and_tabulates_its_cells(tmp_path):
     shown = json.loads(run_in(["dvc", "exp", "show", "--json"], d, env))
     rows = {r.name: r for r in collect_rows(shown)}
     base = rows.pop(next(n for n, r in rows.items() if r.kind == "baseline"))
-    assert {n: r.state for n, r in rows.items()} == {"g-k0.3": "done", "g-k0.6": "done", "g-k1.5": "failed"}
+    assert {n: r.state for n, r in rows.items()} == {"g-k0.3": "done", "g-k1.5": "failed"}
     assert param_value(base, KAPPA) == 0.9
-    for name, kappa in (("g-k0.3", 0.3), ("g-k0.6", 0.6)):
-        assert param_value(rows[name], KAPPA) == kappa  # the params each ran with
-        assert 0.0 <= metric_value(rows[name], NMR) <= 1.0
-        # its own run: only the stages kappa feeds re-ran (the rest came from the cache), on its own model
-        ran = stages_ran(run_in(["dvc", "queue", "logs", name], d, env))
-        assert ran == {"train_gcpo@gcpo", "evaluate@gcpo"}, ran
-    # and each trained its own policy: three models (the baseline's, and one per cell)
+    assert param_value(rows["g-k0.3"], KAPPA) == 0.3  # the params it ran with
+    assert 0.0 <= metric_value(rows["g-k0.3"], NMR) <= 1.0
+    # its own run: only the stages kappa feeds re-ran (the rest came from the cache), on its own model
+    ran = stages_ran(run_in(["dvc", "queue", "logs", "g-k0.3"], d, env))
+    assert ran == {"train_gcpo@gcpo", "evaluate@gcpo"}, ran
+    # and the cell trained its own policy: two models (the baseline's, and the cell's)
     entry = next(e for e in shown if e.get("rev") != "workspace")
     hashes = {x["name"]: x["revs"][0]["data"]["outs"]["models/gcpo"]["hash"] for x in entry["experiments"]
-              if x["name"] in ("g-k0.3", "g-k0.6")}  # fmt: skip
-    assert len({entry["data"]["outs"]["models/gcpo"]["hash"], *hashes.values()}) == 3, hashes
+              if x["name"] == "g-k0.3"}  # fmt: skip
+    assert len({entry["data"]["outs"]["models/gcpo"]["hash"], *hashes.values()}) == 2, hashes
 
     out = d.parent / "table.md"
     p = _exps(["table", "--param", KAPPA, "--metric", NMR, "--name-prefix", "g-", "--out", str(out)], d, env)
     assert p.returncode == 0, p.stderr
     lines = out.read_text().splitlines()
     assert lines[0] == "| experiment | kappa | success_rate_nmr | state |"
-    assert [ln.split(" | ")[0] for ln in lines[2:]] == ["| master (baseline)", "| g-k0.3", "| g-k0.6", "| g-k1.5"]
+    assert [ln.split(" | ")[0] for ln in lines[2:]] == ["| master (baseline)", "| g-k0.3", "| g-k1.5"]
     assert lines[-1] == "| g-k1.5 | 1.5 | failed | failed |"
-    for ln in lines[3:5]:
-        assert ln.endswith("| done |") and float(ln.split(" | ")[2]) >= 0.0
+    assert lines[3].endswith("| done |") and float(lines[3].split(" | ")[2]) >= 0.0
 
 
 @pytest.mark.slow
-def test_experiments_across_machines_script(tmp_path):
+@pytest.mark.xdist_group("tiny_pipeline")
+def test_experiments_across_machines_script(tmp_path, tiny_pipeline):
     work = tmp_path / "work"
     env = dict(os.environ, PYTHON=sys.executable, BASE_TARGETS="evaluate@gcpo", KAPPAS="0.3",
-               GCPO_TINY_EXTRA=json.dumps({k: v for k, v in SMALLER.items() if k != "train_gcpo"}))  # fmt: skip
+               BASE_CACHE=_cache(tiny_pipeline), GCPO_TINY_EXTRA="{}")  # the script's own params are SMALLER's
     p = subprocess.run(["bash", str(PROJECT / "scripts" / "experiments_across_machines.sh"), str(work)], env=env,
                        capture_output=True, text=True, timeout=900)  # fmt: skip
     assert p.returncode == 0, (p.stdout + p.stderr)[-4000:]

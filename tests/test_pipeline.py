@@ -24,8 +24,9 @@ def _lock(d: Path) -> dict:
     return yaml.safe_load((d / "dvc.lock").read_text())["stages"]
 
 
-def _out_hash(lock: dict, stage: str) -> list:
-    return [o.get("md5") for o in lock[stage]["outs"]]
+def _model_hash(lock: dict, stage: str) -> list:
+    """The hashes of a training stage's models (its metrics and plots hold timings)."""
+    return [o.get("md5") for o in lock[stage]["outs"] if o["path"].startswith("models/")]
 
 
 @pytest.fixture(scope="module")
@@ -59,34 +60,52 @@ def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo, 
     _run(["git", "add", "-A"], d, env)
     _run(["git", "commit", "-qm", "first run"], d, env)
     assert "up to date" in _run(["dvc", "status"], d, env).lower()
-    # the same params write the same artifacts: forced re-runs change no output a later stage reads
-    # (timings stay in metrics/), so nothing after them is stale
+    # from here on one env worker per training (the first run's trainings stepped their envs in
+    # worker processes, compute.env_workers 0): compute is no stage's dep, so nothing is stale
+    params = yaml.safe_load((d / "params.yaml").read_text())
+    params["compute"]["env_workers"] = 1
+    (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    assert "up to date" in _run(["dvc", "status"], d, env).lower()
+    # the same params write the same artifacts, with any number of env workers: forced re-runs
+    # change no output a later stage reads (timings stay in metrics/), so nothing after them is
+    # stale (refine_demos' rerun is tests/demos/test_irpo.py's killed-and-resumed run; every stage
+    # of the main chain is rerun on Ray in tests/test_compute.py)
     bc_before = (d / "models/bc/seed_0/policy.pt").read_bytes()
     warm_before = (d / "models/warmup/seed_0/model.zip").read_bytes()
-    _run(["dvc", "repro", "-f", "-s", "refine_demos", "pretrain_bc", "warmup_value"], d, env)
+    _run(["dvc", "repro", "-f", "-s", "pretrain_bc", "warmup_value"], d, env)
     assert "up to date" in _run(["dvc", "status"], d, env).lower()
     assert (d / "models/bc/seed_0/policy.pt").read_bytes() == bc_before
     assert (d / "models/warmup/seed_0/model.zip").read_bytes() == warm_before
     assert "train_time_s" not in json.loads((d / "models/bc/seed_0/metrics.json").read_text())
 
-    # curriculum keys (kappa, N) change: only GCPO training (all variants that read it) and what follows
+    # kappa changes: only the GCPO trainings that read it (GCPO w/o curriculum reads N and eval_freq
+    # only) and what follows
     params = yaml.safe_load((d / "params.yaml").read_text())
     params["train_gcpo"]["curriculum"]["kappa"] = 0.99
-    params["train_gcpo"]["curriculum"]["n_eval_goals"] = 12  # N: the mixture is fitted after the first round
     (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     status = _run(["dvc", "status"], d, env)
-    assert "train_gcpo@gcpo" in status and "collect_demos" not in status
+    assert "train_gcpo@gcpo:" in status and "collect_demos" not in status and "gcpo_no_curriculum" not in status, status
     lock_before = _lock(d)
     second = stages_ran(_run(["dvc", "repro"], d, env))
     assert second, "nothing re-ran"
     assert all(s.startswith(("train_gcpo", "evaluate@", "report")) for s in second), second
     assert not second & {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value", "train_sac_her_mega", "evaluate@bc",
-                          "evaluate@sac_her_mega", "evaluate_demonstrator"}
-    assert "train_gcpo@gcpo" in second
+                          "evaluate@sac_her_mega", "evaluate_demonstrator", "train_gcpo@gcpo_no_curriculum",
+                          "evaluate@gcpo_no_curriculum"}  # fmt: skip
+    assert {"train_gcpo@gcpo", "train_gcpo_no_pretrain"} <= second
     # outputs are byte-reproducible, so an evaluation re-runs exactly when its trained policy changed
-    for variant in ("gcpo", "gcpo_no_curriculum"):
-        changed = _out_hash(lock_before, f"train_gcpo@{variant}") != _out_hash(_lock(d), f"train_gcpo@{variant}")
-        assert (f"evaluate@{variant}" in second) == changed, (variant, changed, second)
+    for train, evaluate in (("train_gcpo@gcpo", "evaluate@gcpo"), ("train_gcpo_no_pretrain", "evaluate@gcpo_no_pretrain")):
+        changed = _model_hash(lock_before, train) != _model_hash(_lock(d), train)
+        assert (evaluate in second) == changed, (train, changed, second)
+    # N: every variant reads it, GCPO w/o curriculum too
+    changed = yaml.safe_load((d / "params.yaml").read_text())
+    changed["train_gcpo"]["curriculum"]["n_eval_goals"] = 12
+    (d / "params.yaml").write_text(yaml.safe_dump(changed, sort_keys=False))
+    status = _run(["dvc", "status"], d, env)
+    for stage in ("train_gcpo@gcpo", "train_gcpo@gcpo_no_curriculum", "train_gcpo_no_pretrain"):
+        assert f"{stage}:" in status, (stage, status)
+    assert "collect_demos" not in status and "train_sac_her_mega:" not in status, status
+    (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
 
     # the demonstration fraction, count and goal filter make pretrain_bc stale (and with it what
     # follows, as the curriculum change above re-ran), never the demonstration stages

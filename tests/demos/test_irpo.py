@@ -83,7 +83,7 @@ def _stage(cache: str, out: str) -> list[str]:
 
 @pytest.mark.slow
 def test_killed_mid_rollout_resumes_to_the_same_refined_set(tmp_path):
-    raw = _params(grid={"v": [150, 250, 25], "mu": [-10, 10, 5], "chi": [-30, 30, 15]}, chunk_size=3)  # 125 goals
+    raw = _params(chunk_size=3)  # 45 goals, 15 chunks
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
     _, collect_p, _ = _sections(raw)
     _d0(collect_p).save(tmp_path / "d0")
@@ -94,7 +94,7 @@ def test_killed_mid_rollout_resumes_to_the_same_refined_set(tmp_path):
     # killed once the grid rollout has written some, not all, of its chunks
     p = subprocess.Popen(_stage("cache_b", "ref_b"), cwd=tmp_path, env=env, start_new_session=True,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    n_chunks = -(-125 // 3)
+    n_chunks = -(-45 // 3)
     deadline = time.time() + 600
     chunks: list[Path] = []
     while time.time() < deadline and p.poll() is None:

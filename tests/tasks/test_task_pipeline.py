@@ -29,10 +29,13 @@ def test_the_pipeline_runs_on_the_task(task, tmp_path):
     params = override(tiny_params(yaml.safe_load((PROJECT / "params.yaml").read_text())), TASK_TINY[task])
     d = tmp_path / "repo"
     env = make_pipeline_repo(d, params)
-    targets = ["evaluate@bc", "evaluate@gcpo", "evaluate@sac_her_mega", "evaluate_demonstrator"]
+    # SAC + HER + MEGA's stages on one task (its learner on PointMaze: tests/tasks/test_sac_her.py)
+    methods = ("bc", "gcpo", "sac_her_mega") if task == "reach" else ("bc", "gcpo")
+    targets = [*(f"evaluate@{m}" for m in methods), "evaluate_demonstrator"]
     out = run_in(["dvc", "repro", *targets], d, env, timeout=900)
-    assert {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value", "train_gcpo@gcpo", "train_sac_her_mega",
-            *targets} <= stages_ran(out), out[-3000:]
+    trainings = {"train_gcpo@gcpo", *(["train_sac_her_mega"] if "sac_her_mega" in methods else [])}
+    assert {"collect_demos", "refine_demos", "pretrain_bc", "warmup_value", *trainings, *targets} <= stages_ran(out), \
+        out[-3000:]
 
     # D^0: the task's demonstrator on every drawn goal, in the task's widths, recording the task
     demos = DemoSet.load(d / "data/demos/d0")
@@ -46,7 +49,7 @@ def test_the_pipeline_runs_on_the_task(task, tmp_path):
     assert json.loads((d / "data/demos/refined/index.json").read_text()) == {"iterations": 0, "sets": []}
 
     # every method evaluated on the same seeded goals under the task's reward
-    for m in ("bc", "gcpo", "sac_her_mega"):
+    for m in methods:
         ev = json.loads((d / f"metrics/evaluate/{m}.json").read_text())
         assert ev["task"] == task and ev["reward_type"] == "NMR" and ev["n_goals"] == TASK_TINY[task]["evaluate"]["n_goals"]
         assert 0.0 <= ev["success_rate_nmr"] <= 1.0 and "success_rate_mr" not in ev
@@ -75,7 +78,8 @@ def test_the_pipeline_runs_on_the_task(task, tmp_path):
     assert demo["success_rate_nmr"] >= 0.5 and "| D_E^0 | Demonstrator |" in report
     label = {"reach": "Reach", "pointmaze": "PointMaze"}[task]
     row = next(line for line in report.splitlines() if line.startswith(f"| {label} | NMR |"))
-    assert "not run" not in row and f"Task **{task}**" in report
+    cells = dict(zip(("sac_her_mega", "bc", "gcpo"), row.split(" | ")[2:5]))
+    assert all("not run" not in cells[m] for m in methods) and f"Task **{task}**" in report, row
     assert "| BC | not run (17.08 ± 0.57) |" in report  # a task run fills no cell of the F-16's Table 2
     run_in(["git", "add", "-A"], d, env)
     run_in(["git", "commit", "-qm", "task run"], d, env)
