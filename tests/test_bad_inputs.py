@@ -208,9 +208,13 @@ STAGES = {
 }
 
 
+def _argv(tmp_path: Path, stage: str, params: Path, *extra: str) -> list[str]:
+    """The stage script's arguments: ``params``, then its paths of :data:`STAGES` under ``tmp_path``."""
+    return ["--params", str(params), *(a.format(t=tmp_path) for a in STAGES[stage]), *extra]
+
+
 def _stage(tmp_path: Path, stage: str, params: Path, *extra: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    args = [a.format(t=tmp_path) for a in STAGES[stage]]
-    cmd = [sys.executable, str(ROOT / "stages" / f"{stage}.py"), "--params", str(params), *args, *extra]
+    cmd = [sys.executable, str(ROOT / "stages" / f"{stage}.py"), *_argv(tmp_path, stage, params, *extra)]
     return subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=timeout)
 
 
@@ -222,8 +226,7 @@ def _stage_here(tmp_path: Path, stage: str, params: Path, *extra: str) -> subpro
     import importlib.util
     import io
 
-    args = [a.format(t=tmp_path) for a in STAGES[stage]]
-    argv = ["--params", str(params), *args, *extra]
+    argv = _argv(tmp_path, stage, params, *extra)
     spec = importlib.util.spec_from_file_location(f"_stage_{stage}", ROOT / "stages" / f"{stage}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

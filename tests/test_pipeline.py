@@ -80,7 +80,6 @@ def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo, 
 
     # kappa changes: only the GCPO trainings that read it (GCPO w/o curriculum reads N and eval_freq
     # only) and what follows
-    params = yaml.safe_load((d / "params.yaml").read_text())
     params["train_gcpo"]["curriculum"]["kappa"] = 0.99
     (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     status = _run(["dvc", "status"], d, env)

@@ -691,10 +691,10 @@ def budget_section(runs: Sequence[Run]) -> list[str]:
             length = mean_std(pt.length)[0]
             lines.append(f"| `{r.name}` | {_steps_label(pt.steps)} | {mean:.2f} ± {std:.2f} {fmt_ci(_budget_ci(pt))} | "
                          f"{per_seed} | {length:.1f} |")
+        last = max(pt.steps for pt in curve)  # where the run stopped
         for steps, target in BUDGET_TARGETS:
             reached = [pt for pt in curve if pt.steps <= steps]
             best = max((min(100.0 * v for v in pt.success) for pt in reached), default=None)
-            last = max(pt.steps for pt in curve)
             if best is None:
                 checks.append(f"- `{r.name}`: ≥ {target:g} % on every seed by {_steps_label(steps)} steps: not measured "
                               f"(no budget ≤ {_steps_label(steps)})")
