@@ -33,7 +33,7 @@ SECTIONS = [
 ]
 
 
-@pytest.mark.parametrize("path", ["params.yaml", "profiles/paper.yaml", "profiles/long.yaml"])
+@pytest.mark.parametrize("path", ["params.yaml", "profiles/paper.yaml", "profiles/long.yaml", "profiles/energy.yaml"])
 @pytest.mark.parametrize("cls, name", SECTIONS)
 def test_shipped_params_validate(cls, name, path):
     obj = load_section(cls, name, path)
@@ -60,6 +60,15 @@ def test_long_profile_is_the_default_with_the_long_budget_and_its_checkpoints():
     assert changed == {"train_gcpo.ppo.total_steps": 10_000_000, "train_gcpo.checkpoints": [1_600_000, 4_000_000]}
     assert set(long) == set(default)
     assert default["train_gcpo.ppo.total_steps"] == 1_600_000  # the long run's first checkpoint is the default run
+
+
+def test_energy_profile_is_the_long_one_from_the_energy_pids_demonstrations():
+    from gcpo.experiments import flatten_params
+
+    long, energy = (flatten_params(read_params(p)) for p in ("profiles/long.yaml", "profiles/energy.yaml"))
+    changed = {k: energy[k] for k in energy if energy[k] != long.get(k)}
+    assert changed == {"collect_demos.demonstrator": "energy", "refine_demos.iterations": 0, "pretrain_bc.demos": 0}
+    assert set(energy) == set(long)
 
 
 def test_shipped_params_have_no_extra_sections():

@@ -260,17 +260,25 @@ def test_gcpo_is_held_against_the_demonstrator_it_learnt_from_on_every_seed():
     runs = [run("this", {}, [0.52, 0.51], [150.0, 152.0], pid=(0.365, 187.5)),
             run("beats", energy, [0.995, 0.99], [100.0, 101.0]),
             run("one-seed-short", energy, [0.995, 0.98], [100.0, 100.0]),
-            run("other-change", dict(energy, **{"train_gcpo.ppo.total_steps": 10}), [1.0, 1.0], [90.0, 90.0]),
+            run("other-change", dict(energy, **{"train_gcpo.curriculum.kappa": 0.99}), [1.0, 1.0], [90.0, 90.0]),
+            run("long", dict(energy, **{"train_gcpo.ppo.total_steps": 10_000_000, "train_gcpo.ppo.kl_coef": 0.001}),
+                [0.98, 0.97], [120.0, 125.0]),
             _run("no-pid", energy, {"metrics/evaluate/gcpo.json": _evals([0.5], [150.0])})]
+    for r in runs:
+        r.params.setdefault("train_gcpo.ppo.total_steps", 1_600_000)
     text = "\n".join(demonstrator_section(runs))
     rows = [ln for ln in text.splitlines() if ln.startswith("| classic") or ln.startswith("| energy")]
-    assert len(rows) == 3, text  # a run that changed the budget, or has no PID evaluation, is not a row
-    assert rows[0] == ("| classic | D_E^1 | 36.50 ± 0.00 / 187.5 | 59.00 ± 1.00 / 130.5 | 51.50 ± 0.50 / 151.0 | "
+    assert len(rows) == 4, text  # a run that changed the curriculum, or has no PID evaluation, is not a row
+    assert rows[0] == ("| classic | D_E^1 | 1.6M | 36.50 ± 0.00 / 187.5 | 59.00 ± 1.00 / 130.5 | 51.50 ± 0.50 / 151.0 | "
                        "52.0 / 150.0, 51.0 / 152.0 | 0.80, 0.81 | no |")
     assert rows[1].endswith("| 99.5 / 100.0, 99.0 / 101.0 | 0.79, 0.80 | yes |")  # >= 99 % and <= 0.8 x 127 steps
     assert rows[2].endswith("| no |")  # 98 % on one seed: below the PID's 99 %
-    assert text.endswith("Runs: `this`, `beats`, `one-seed-short`.")
-    assert "| – | – | not run |" in "\n".join(demonstrator_section([]))
+    assert rows[3].startswith("| energy | D_E^0 | 10M, kl_coef 0.001 | ") and rows[3].endswith("| no |")
+    assert text.endswith("Runs: `this`, `beats`, `one-seed-short`, `long`.")
+    assert "| – | – | – | not run |" in "\n".join(demonstrator_section([]))
+    none = run("none", energy, [0.0, 0.0], [float("nan"), float("nan")])  # no success: no mean length
+    (row,) = [ln for ln in demonstrator_section([none]) if ln.startswith("| energy")]
+    assert row.endswith("| 0.00 ± 0.00 / – | 0.0 / –, 0.0 / – | –, – | no |"), row
 
 
 def _budget_run(name: str, total: int, finals: list[float], points: dict[int, list[float]]) -> Run:

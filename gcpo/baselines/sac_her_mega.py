@@ -27,6 +27,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
@@ -222,6 +223,7 @@ def train_sac_her_mega(
         verbose=0,
         device="cpu",
     )
+    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's verbose-0 logger, without its empty temp folder
     mega_cb = MegaGoalCallback(low=low, high=high, rng=np.random.default_rng(seed), unscale=venv.envs[0].unscale,
                                **(mega or {}))
     cbs: list[BaseCallback] = [mega_cb] + ([callback] if callback is not None else [])

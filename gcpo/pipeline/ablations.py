@@ -501,7 +501,11 @@ def table7_section(runs: Sequence[Run]) -> list[str]:
 
 
 DEMONSTRATOR_KEYS = ("collect_demos.demonstrator", "pretrain_bc.demos")
-"""what a run of the demonstrator table may have changed (besides :data:`FREE_KEYS`)"""
+"""what a run of the demonstrator table may have changed (besides :data:`FREE_KEYS` and GCPO's
+PPO settings, :data:`PPO_PREFIX`)"""
+PPO_PREFIX = "train_gcpo.ppo."
+"""GCPO's PPO settings (its budget among them): a run of the demonstrator table may change them,
+and its row says which it changed"""
 OUT_FLY_LENGTH = 0.8
 """a policy out-flies its demonstrator when, on every seed, it succeeds on at least as many
 evaluation goals and its successes take at most this fraction of the demonstrator's mean length"""
@@ -511,14 +515,30 @@ def _mean_length(run: Run, method: str) -> list[float]:
     return [v for v, _ in _per_seed(run, method, "mean_length")]
 
 
+def _success_and_length(run: Run, method: str) -> list[tuple[float, float | None]]:
+    """Per seed of ``method``'s evaluation: (NMR success %, mean length of successes, None
+    where it had none)."""
+    m = run.metrics.get(f"metrics/evaluate/{method}.json")
+    per_seed = m.get("per_seed") if isinstance(m, Mapping) else None
+    out = []
+    for r in per_seed.values() if isinstance(per_seed, Mapping) else ():
+        v, n = (r.get("success_rate_nmr"), r.get("mean_length")) if isinstance(r, Mapping) else (None, None)
+        if isinstance(v, (int, float)) and not math.isnan(float(v)):
+            ok = isinstance(n, (int, float)) and not math.isnan(float(n))
+            out.append((100.0 * float(v), float(n) if ok else None))
+    return out
+
+
 def demonstrator_section(runs: Sequence[Run]) -> list[str]:
     """GCPO against the demonstrator it learnt from, per run on the F-16 that evaluated both
-    (``evaluate_demonstrator``) and changed at most the demonstrator and the demonstration level:
-    NMR success and mean length of successes of the PID, BC and GCPO (per seed), and whether
-    GCPO out-flies the PID on every seed (:data:`OUT_FLY_LENGTH`)."""
+    (``evaluate_demonstrator``) and changed at most the demonstrator, the demonstration level and
+    GCPO's PPO settings (:data:`PPO_PREFIX`, named in the row): NMR success and mean length of
+    successes of the PID, BC and GCPO (per seed), and whether GCPO out-flies the PID on every seed
+    (:data:`OUT_FLY_LENGTH`)."""
     rows, used = [], []
     for r in runs:
-        if r.params.get("env.task", "vvc") != "vvc" or not all(k in DEMONSTRATOR_KEYS or _free(k) for k in r.changed):
+        allowed = (k in DEMONSTRATOR_KEYS or k.startswith(PPO_PREFIX) or _free(k) for k in r.changed)
+        if r.params.get("env.task", "vvc") != "vvc" or not all(allowed):
             continue
         methods = (DEMONSTRATOR, "bc", "gcpo")
         stats = {m: seed_stat(r, m) for m in methods}
@@ -527,13 +547,19 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
             continue
         used.append(r)
         cells = ["not run" if stats[m] is None
-                 else f"{stats[m][0]:.2f} ± {stats[m][1]:.2f} / {mean_std(lengths[m])[0]:.1f}" for m in methods]
-        succ = [v * 100.0 for v, _ in _per_seed(r, "gcpo", "success_rate_nmr")]
-        seeds = ", ".join(f"{v:.1f} / {n:.1f}" for v, n in zip(succ, lengths["gcpo"]))
-        ratio = [n / lengths[DEMONSTRATOR][0] for n in lengths["gcpo"]]
-        out = bool(succ) and all(v >= stats[DEMONSTRATOR][0] for v in succ) and all(x <= OUT_FLY_LENGTH for x in ratio)
+                 else f"{stats[m][0]:.2f} ± {stats[m][1]:.2f} / "
+                      + (f"{mean_std(lengths[m])[0]:.1f}" if lengths[m] else "–") for m in methods]  # fmt: skip
+        pairs = _success_and_length(r, "gcpo")
+        seeds = ", ".join(f"{v:.1f} / " + ("–" if n is None else f"{n:.1f}") for v, n in pairs)
+        ratio = [None if n is None else n / lengths[DEMONSTRATOR][0] for _, n in pairs]
+        out = bool(pairs) and all(v >= stats[DEMONSTRATOR][0] for v, _ in pairs) and all(
+            x is not None and x <= OUT_FLY_LENGTH for x in ratio)
+        budget = r.params.get(f"{PPO_PREFIX}total_steps")
+        trained = ", ".join([_steps_label(int(budget)) if isinstance(budget, (int, float)) else "?"]
+                            + [f"{k[len(PPO_PREFIX):]} {r.changed[k]}" for k in sorted(r.changed)
+                               if k.startswith(PPO_PREFIX) and k != f"{PPO_PREFIX}total_steps"])  # fmt: skip
         rows.append(f"| {r.params.get('collect_demos.demonstrator')} | D_E^{r.params.get('pretrain_bc.demos')} | "
-                    + " | ".join(cells) + f" | {seeds} | {', '.join(f'{x:.2f}' for x in ratio)} | "
+                    + f"{trained} | " + " | ".join(cells) + f" | {seeds} | {', '.join('–' if x is None else f'{x:.2f}' for x in ratio)} | "
                     + ("yes" if out else "no") + " |")
     return [
         "## GCPO against the demonstrator it learnt from",
@@ -542,11 +568,12 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
         "(`collect_demos.demonstrator`, flown once by `evaluate_demonstrator`), BC and GCPO (mean ± std over seeds). "
         f"GCPO out-flies its demonstrator when every seed succeeds at least as often and its successes take at most "
         f"{OUT_FLY_LENGTH} of the PID's mean length. Runs: this one, and experiments that changed only the "
-        "demonstrator and the demonstration level (`pretrain_bc.demos`).",
+        "demonstrator, the demonstration level (`pretrain_bc.demos`) and GCPO's PPO settings (`train_gcpo.ppo`: "
+        "its budget and the settings a row names beside it).",
         "",
-        "| PID | BC on | PID | BC | GCPO | GCPO per seed | GCPO length / PID's | out-flies the PID |",
-        "|---|---|---|---|---|---|---|---|",
-        *(rows or ["| – | – | not run | not run | not run | – | – | – |"]),
+        "| PID | BC on | GCPO trained | PID | BC | GCPO | GCPO per seed | GCPO length / PID's | out-flies the PID |",
+        "|---|---|---|---|---|---|---|---|---|",
+        *(rows or ["| – | – | – | not run | not run | not run | – | – | – |"]),
         "",
         _used(used),
     ]

@@ -57,10 +57,11 @@ class BestPolicyCallback(BaseCallback):
             rate = float(h["eval_success_rate"])
             self.offer(rate, self.model.policy)
             fps = self.num_timesteps / max(time.perf_counter() - self.t0, 1e-9)
+            difficulty = h.get("behaviour_goal_difficulty")
             log(
                 f"{self.label}: {self.num_timesteps}/{self.total_steps} steps "
                 f"({100 * self.num_timesteps / self.total_steps:.0f}%, {fps:.0f} steps/s) eval success {rate:.3f} "
-                f"goal difficulty {h.get('behaviour_goal_difficulty')}"
+                f"goal difficulty {'–' if difficulty is None else f'{float(difficulty):.4f}'}"
             )
         return True
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import shutil
 import tempfile
 import warnings
 from typing import Any, Callable
@@ -188,52 +189,55 @@ def train_bc(
     generator = th.Generator().manual_seed(int(seed))
     loader = ShuffledBatches(train, batch_size=batch, generator=generator)
     log_dir = tempfile.mkdtemp(prefix="gcpo-bc-")
-    trainer = imitation_bc.BC(
-        observation_space=observation_space,
-        action_space=action_space,
-        rng=rng,
-        policy=policy,
-        demonstrations=loader,
-        batch_size=batch,
-        optimizer_kwargs={"lr": float(lr)},
-        ent_weight=float(ent_weight),
-        l2_weight=float(l2_weight),
-        device=policy.device,
-        custom_logger=imit_logger.configure(folder=log_dir, format_strs=[]),
-    )
-    recorder = _RecordingLoss(trainer.loss_calculator)
-    trainer.loss_calculator = recorder  # type: ignore[assignment]
+    try:
+        trainer = imitation_bc.BC(
+            observation_space=observation_space,
+            action_space=action_space,
+            rng=rng,
+            policy=policy,
+            demonstrations=loader,
+            batch_size=batch,
+            optimizer_kwargs={"lr": float(lr)},
+            ent_weight=float(ent_weight),
+            l2_weight=float(l2_weight),
+            device=policy.device,
+            custom_logger=imit_logger.configure(folder=log_dir, format_strs=[]),
+        )
+        recorder = _RecordingLoss(trainer.loss_calculator)
+        trainer.loss_calculator = recorder  # type: ignore[assignment]
 
-    history: list[dict[str, Any]] = []
-    best: dict[str, Any] = {"loss": float("inf"), "state": None}
+        history: list[dict[str, Any]] = []
+        best: dict[str, Any] = {"loss": float("inf"), "state": None}
 
-    def _end_of_epoch() -> None:
-        loss, nll = recorder.pop_epoch()
-        p = trainer.policy
-        p.set_training_mode(False)
-        val_loss = _batched_nll(p, val.obs, val.acts) if val is not None else None
-        p.set_training_mode(True)
-        score = val_loss if val_loss is not None else -len(history)  # no validation: last wins
-        is_best = score < best["loss"]
-        if is_best:
-            best["loss"] = score
-            best["state"] = copy.deepcopy(p.state_dict())
-        row: dict[str, Any] = {
-            "epoch": len(history) + 1,
-            "train_loss": loss,
-            "train_neglogp": nll,
-            "val_loss": val_loss,
-            "std": float(th.exp(p.log_std).mean()) if not use_sde else None,
-            "best": bool(is_best),
-        }
-        history.append(row)
-        if on_epoch_end is not None:
-            on_epoch_end(row)
+        def _end_of_epoch() -> None:
+            loss, nll = recorder.pop_epoch()
+            p = trainer.policy
+            p.set_training_mode(False)
+            val_loss = _batched_nll(p, val.obs, val.acts) if val is not None else None
+            p.set_training_mode(True)
+            score = val_loss if val_loss is not None else -len(history)  # no validation: last wins
+            is_best = score < best["loss"]
+            if is_best:
+                best["loss"] = score
+                best["state"] = copy.deepcopy(p.state_dict())
+            row: dict[str, Any] = {
+                "epoch": len(history) + 1,
+                "train_loss": loss,
+                "train_neglogp": nll,
+                "val_loss": val_loss,
+                "std": float(th.exp(p.log_std).mean()) if not use_sde else None,
+                "best": bool(is_best),
+            }
+            history.append(row)
+            if on_epoch_end is not None:
+                on_epoch_end(row)
 
-    with warnings.catch_warnings():
-        # imitation logs float(loss) of a grad-carrying tensor on its first batch
-        warnings.filterwarnings("ignore", message="Converting a tensor with requires_grad", category=UserWarning)
-        trainer.train(n_epochs=int(epochs), on_epoch_end=_end_of_epoch, progress_bar=False, log_interval=10**9)
+        with warnings.catch_warnings():
+            # imitation logs float(loss) of a grad-carrying tensor on its first batch
+            warnings.filterwarnings("ignore", message="Converting a tensor with requires_grad", category=UserWarning)
+            trainer.train(n_epochs=int(epochs), on_epoch_end=_end_of_epoch, progress_bar=False, log_interval=10**9)
+    finally:
+        shutil.rmtree(log_dir, ignore_errors=True)  # imitation's logger folder: it writes no file (format_strs=[])
     policy = trainer.policy
     if best["state"] is not None:
         policy.load_state_dict(best["state"], strict=True)

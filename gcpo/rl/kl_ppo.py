@@ -29,6 +29,7 @@ from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.distributions import Distribution
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import explained_variance
@@ -82,6 +83,13 @@ def evaluate_actions_with_distribution(
     values = policy.value_net(latent_vf)
     entropy = distribution.entropy()
     return values, log_prob, entropy, distribution
+
+
+def silent_logger():
+    """The logger SB3 builds for ``verbose=0`` without tensorboard (records kept, nothing written),
+    without the empty ``SB3-<date>`` folder SB3's own ``configure`` makes in the temp directory at
+    every ``learn``."""
+    return Logger(folder=None, output_formats=[])
 
 
 class KLRegularizedPPO(PPO):
@@ -163,6 +171,8 @@ class KLRegularizedPPO(PPO):
             device=device,
             _init_setup_model=_init_setup_model,
         )
+        if verbose == 0 and tensorboard_log is None:
+            self.set_logger(silent_logger())
 
     # ------------------------------------------------------------------ setup / persistence
     def _setup_model(self) -> None:

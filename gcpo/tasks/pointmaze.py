@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import os
 import warnings
 from collections import deque
 from typing import Any, Mapping
@@ -182,6 +183,10 @@ class PointMazeGoalEnv(TaskEnv):
                                          reset_target=False)
         except ImportError as e:
             raise missing_extra("gymnasium-robotics", e) from None
+        # the maze's MJCF file, which Gymnasium-Robotics writes into the temp directory and leaves there
+        # (MuJoCo has loaded it: the model does not read it again)
+        with contextlib.suppress(OSError, TypeError):
+            os.remove(self._env.tmp_xml_file_path)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.observation_space = spaces.Dict(
             {

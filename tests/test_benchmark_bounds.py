@@ -1,0 +1,77 @@
+"""The learner-bound benchmark's derived figures hang together; the out-fly benchmark's per-goal
+comparison counts what it says."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import out_fly  # noqa: E402
+
+
+def _script(name: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "benchmarks" / name), *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+
+
+@pytest.mark.slow
+def test_the_learner_bound_counts_the_updates_arithmetic_and_bounds_the_ratios(tmp_path):
+    p = _script("learner_bound.py", "--rollouts", "1", "--env-seconds", "0.5", "--results-dir", str(tmp_path))
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)["result"]
+    ppo = r["ppo"]
+    assert r["steps"] == ppo["n_envs"] * ppo["n_steps"]
+    # 5 epochs of forward + backward through two 128x128 MLPs and the reference's forward: ~1e6 FLOPs a step
+    assert 2e5 * ppo["n_epochs"] < r["update_flops_per_step"] < 1e6 * ppo["n_epochs"]
+    assert 1e4 < r["forward_flops_per_step"] < 2e5  # one row through the actor and the critic
+    assert 0 < r["update_us_per_step_at_peak"] <= r["update_us_per_step"]  # nothing runs faster than the peak
+    assert r["ratio_bound_update_at_peak"] < r["ratio_bound_no_learner"]
+    assert r["ratio_training_to_env_measured"] < r["ratio_bound_update_at_peak"]
+    assert 1.0 < r["two_core_speedup_bound_learner_serial"] < r["two_core_speedup_bound_update_split"] <= 2.0
+    assert r["learner_budget_us_per_step"] == pytest.approx(
+        r["target_training_us_per_step"] - r["vec_env_only_us_per_step"], abs=0.11)
+
+
+def _result(success: list[bool], length: list[int]) -> SimpleNamespace:
+    return SimpleNamespace(success_nmr=np.array(success), length_nmr=np.array(length))
+
+
+def test_out_fly_compares_lengths_on_the_goals_both_fly_and_bins_them_by_the_turn():
+    pid = _result([True, True, True, False, True], [100, 120, 200, 400, 150])
+    pol = _result([True, True, False, True, True], [70, 130, 400, 180, 150])
+    angles, dv = [10.0, 60.0, 100.0, 170.0, 180.0], [0.0, 50.0, -50.0, 20.0, 0.0]
+    c = out_fly.compare(pid, pol, angles, dv)
+    assert c["goals_both_succeed"] == 3 and c["goals_only_pid"] == 1 and c["goals_only_gcpo"] == 1
+    assert c["gcpo_success_nmr"] == 0.8
+    assert c["length_ratio_mean"] == pytest.approx((0.7 + 130 / 120 + 1.0) / 3, abs=1e-3)
+    assert c["share_ratio_at_most_0.8"] == pytest.approx(1 / 3, abs=1e-3)
+    assert c["mean_steps_saved"] == pytest.approx((30 - 10 + 0) / 3, abs=1e-3)
+    bins = {tuple(b["angle_deg"]): b for b in c["by_angle"]}
+    assert bins[(0.0, 45.0)]["goals_both_succeed"] == 1 and bins[(0.0, 45.0)]["share_at_most_0.8"] == 1.0
+    assert bins[(45.0, 90.0)]["mean_abs_speed_change"] == 50.0
+    assert bins[(90.0, 135.0)]["goals_both_succeed"] == 0 and bins[(90.0, 135.0)]["mean_ratio"] is None
+    assert bins[(135.0, 180.0)]["goals_both_succeed"] == 1  # 180 deg lands in the last bin
+
+
+def test_goal_demand_is_the_angle_between_the_velocity_directions_and_the_speed_change():
+    angles, dv = out_fly.goal_demand(np.array([[200.0, 0.0, 0.0], [250.0, 0.0, 90.0], [150.0, -90.0, 0.0],
+                                              [200.0, 0.0, 180.0]]), [200.0, 0.0, 0.0])  # fmt: skip
+    assert angles == pytest.approx([0.0, 90.0, 90.0, 180.0], abs=1e-6)
+    assert dv == [0.0, 50.0, -50.0, 0.0]
+
+
+def test_out_fly_names_the_seed_folders_that_hold_no_policy(tmp_path):
+    (tmp_path / "seed_0").mkdir()
+    p = _script("out_fly.py", "--models", str(tmp_path), "--seeds", "0,1", "--no-save")
+    assert p.returncode == 1
+    assert p.stderr.strip().splitlines()[-1] == (
+        f"error: --models {tmp_path}: no final_policy.pt in {tmp_path / 'seed_0'}, {tmp_path / 'seed_1'}")
