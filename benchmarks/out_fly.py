@@ -17,8 +17,11 @@ its ``seed_<s>`` policies) on the same ``--goals`` seeded goals of ``params.yaml
 
 Prints JSON (also written to ``benchmarks/results/out_fly.json``, ``record.py``).
 
-    python benchmarks/out_fly.py --models models/gcpo [--demonstrator energy] [--goals 500]
+    python benchmarks/out_fly.py --models models/gcpo [--run NAME] [--demonstrator energy] [--goals 500]
                                  [--goal-seed 777] [--seeds 0,1]
+
+An experiment's policies: ``dvc exp apply NAME && dvc checkout models/gcpo`` (from the DVC cache
+that ran it), then ``--models models/gcpo --run NAME``.
 """
 
 from __future__ import annotations
@@ -97,6 +100,7 @@ def compare(pid, pol, angles, dv) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--models", type=Path, required=True, help="a train_gcpo output folder (seed_<s>/ with its policy)")
+    ap.add_argument("--run", default=None, help="the run the models come from, kept in the record (e.g. an experiment's name)")
     ap.add_argument("--demonstrator", default="energy")
     ap.add_argument("--goals", type=int, default=500)
     ap.add_argument("--goal-seed", type=int, default=777)
@@ -132,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"PID {args.demonstrator}: {pid.success_nmr.mean():.3f}", file=sys.stderr, flush=True)
     out = {
         "models": str(args.models),
+        "run": args.run,
         "goals": args.goals,
         "goal_seed": args.goal_seed,
         "start_v_mu_chi": [round(x, 3) for x in start],
