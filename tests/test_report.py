@@ -338,6 +338,16 @@ def test_the_curriculum_arms_are_ranked_against_uniform_goals_only_when_the_inte
     assert rows[2].endswith("| below (-10.95 points; the intervals separate) |")
     assert rows[3].startswith("| RIG, N 96, κ 0.9 |") and "not ranked" in rows[3]
     assert lines[-1] == "Runs: `this run (params.yaml)`, `buffer`, `rig`."
+    # a run on other params with both arms: its own pair, ranked against its own uniform goals
+    energy = _run("energy", {"collect_demos.demonstrator": "energy", "pretrain_bc.demos": 0, "refine_demos.iterations": 0},
+                  {"metrics/evaluate/gcpo.json": _evals([0.898, 0.838], [146.0, 143.0]),
+                   "metrics/evaluate/gcpo_no_curriculum.json": _evals([0.70, 0.72], [150.0, 150.0])})  # fmt: skip
+    pair = [ln for ln in curriculum_section([base, buffer, energy]) if "`energy`" in ln]
+    label = "collect_demos.demonstrator energy, pretrain_bc.demos 0"  # refine_demos.iterations is free
+    assert pair[0].startswith(f"| uniform (GCPO w/o curriculum); {label} | `energy` | 71.00 ± 1.00 [")
+    assert pair[0].endswith("| 70.0 / 72.0 | – |")
+    assert pair[1].startswith(f"| MEGA, candidates from the mixture, N 32, κ 0.9; {label} | `energy` | 86.80 ± 3.00 [")
+    assert pair[1].endswith("| above (+15.80 points; the intervals separate) |")
     # without this run's uniform arm there is nothing to rank against
     alone = curriculum_section([_run("x", {}, {"metrics/evaluate/gcpo.json": _evals([0.5], [150.0])})])
     assert "| – | – | not run | – | – |" in alone and alone[-1] == "Runs: none yet."

@@ -619,13 +619,16 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
     """GCPO's NMR success per source of behavioural goals: the first run's GCPO and GCPO w/o
     curriculum (uniform goals), and every other run on the F-16 that differs from the first only in
     ``train_gcpo.curriculum`` (and :data:`FREE_KEYS`); each arm against uniform goals, ranked only
-    when the 95 % intervals separate."""
+    when the 95 % intervals separate. Then every other run on the F-16 that evaluated both GCPO and
+    GCPO w/o curriculum (another demonstration set, budget, ...): its pair, its GCPO ranked against
+    its own uniform goals."""
     head = ["## Self-curriculum arms", "",
             "GCPO's NMR success % on the evaluation goals per source of behavioural goals (mean ± std over seeds "
             "[95 % interval]): this run's GCPO and GCPO w/o curriculum (uniform goals on the desired space), and "
             "the experiments that differ from this run only in `train_gcpo.curriculum` (the sampler, MEGA's "
             "candidates, N, κ, the mixture). Each arm is ranked against uniform goals only when the two "
-            "intervals separate.", "",
+            "intervals separate. Below them, the experiments that trained GCPO w/o curriculum too on other "
+            "params (named by what they changed), each GCPO against its own run's uniform goals.", "",
             "| behavioural goals | run | GCPO NMR % | per seed | against uniform goals |", "|---|---|---|---|---|"]
     base = runs[0] if runs and runs[0].params.get("env.task", "vvc") == "vvc" else None
     ref = seed_stat(base, "gcpo_no_curriculum") if base is not None else None
@@ -644,6 +647,15 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
             continue
         used.append(r)
         lines.append(row(_arm_label(r), r, "gcpo", _against(success_ci(r, "gcpo"), stat[0], ref_ci, ref[0])))
+    for r in runs:  # pairs within other runs
+        stat, own = seed_stat(r, "gcpo"), seed_stat(r, "gcpo_no_curriculum")
+        if r in used or stat is None or own is None or r.params.get("env.task", "vvc") != "vvc":
+            continue
+        used.append(r)
+        changed = ", ".join(f"{k} {v}" for k, v in sorted(r.changed.items()) if not _free(k)) or "no change"
+        lines.append(row(f"uniform (GCPO w/o curriculum); {changed}", r, "gcpo_no_curriculum", "–"))
+        lines.append(row(f"{_arm_label(r)}; {changed}", r, "gcpo",
+                         _against(success_ci(r, "gcpo"), stat[0], success_ci(r, "gcpo_no_curriculum"), own[0])))
     return [*head, *lines, "", _used(used)]
 
 
