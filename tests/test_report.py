@@ -342,7 +342,12 @@ def test_the_curriculum_arms_are_ranked_against_uniform_goals_only_when_the_inte
     energy = _run("energy", {"collect_demos.demonstrator": "energy", "pretrain_bc.demos": 0, "refine_demos.iterations": 0},
                   {"metrics/evaluate/gcpo.json": _evals([0.898, 0.838], [146.0, 143.0]),
                    "metrics/evaluate/gcpo_no_curriculum.json": _evals([0.70, 0.72], [150.0, 150.0])})  # fmt: skip
-    pair = [ln for ln in curriculum_section([base, buffer, energy]) if "`energy`" in ln]
+    stale = _run("stale", {"collect_demos.demonstrator": "energy"},  # did not run its uniform arm: the base's file
+                 {"metrics/evaluate/gcpo.json": _evals([0.9, 0.9], [140.0, 140.0]),
+                  "metrics/evaluate/gcpo_no_curriculum.json": base.metrics["metrics/evaluate/gcpo_no_curriculum.json"]})
+    lines = curriculum_section([base, buffer, energy, stale])
+    assert not [ln for ln in lines if "`stale`" in ln] and lines[-1] == "Runs: `this run (params.yaml)`, `buffer`, `energy`."
+    pair = [ln for ln in lines if "`energy`" in ln]
     label = "collect_demos.demonstrator energy, pretrain_bc.demos 0"  # refine_demos.iterations is free
     assert pair[0].startswith(f"| uniform (GCPO w/o curriculum); {label} | `energy` | 71.00 ± 1.00 [")
     assert pair[0].endswith("| 70.0 / 72.0 | – |")
