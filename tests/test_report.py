@@ -345,8 +345,13 @@ def test_the_curriculum_arms_are_ranked_against_uniform_goals_only_when_the_inte
     stale = _run("stale", {"collect_demos.demonstrator": "energy"},  # did not run its uniform arm: the base's file
                  {"metrics/evaluate/gcpo.json": _evals([0.9, 0.9], [140.0, 140.0]),
                   "metrics/evaluate/gcpo_no_curriculum.json": base.metrics["metrics/evaluate/gcpo_no_curriculum.json"]})
-    lines = curriculum_section([base, buffer, energy, stale])
-    assert not [ln for ln in lines if "`stale`" in ln] and lines[-1] == "Runs: `this run (params.yaml)`, `buffer`, `energy`."
+    older = {"per_seed": _evals([0.57, 0.59], [150.0, 150.0])["per_seed"], "seeds": None}  # an older baseline's file
+    old1, old2 = (_run(n, {"train_gcpo.ppo.total_steps": t}, {"metrics/evaluate/gcpo.json": _evals([0.8, 0.8], [140.0] * 2),
+                                                              "metrics/evaluate/gcpo_no_curriculum.json": dict(older)})
+                  for n, t in (("old1", 10**7), ("old2", 4 * 10**6)))  # fmt: skip
+    lines = curriculum_section([base, buffer, energy, stale, old1, old2])
+    assert not [ln for ln in lines if "`stale`" in ln or "`old" in ln]
+    assert lines[-1] == "Runs: `this run (params.yaml)`, `buffer`, `energy`."
     pair = [ln for ln in lines if "`energy`" in ln]
     label = "collect_demos.demonstrator energy, pretrain_bc.demos 0"  # refine_demos.iterations is free
     assert pair[0].startswith(f"| uniform (GCPO w/o curriculum); {label} | `energy` | 71.00 ± 1.00 [")

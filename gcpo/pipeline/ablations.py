@@ -647,13 +647,20 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
             continue
         used.append(r)
         lines.append(row(_arm_label(r), r, "gcpo", _against(success_ci(r, "gcpo"), stat[0], ref_ci, ref[0])))
-    key = "metrics/evaluate/gcpo_no_curriculum.json"
+    # DVC reports its baseline's metrics file for a stage an experiment did not run: a uniform arm
+    # whose per-seed results another run has too (the first run, or a run on other params) is not
+    # this run's own
+    def uniform_results(run: Run) -> str:
+        m = run.metrics.get("metrics/evaluate/gcpo_no_curriculum.json")
+        return json.dumps(m.get("per_seed") if isinstance(m, Mapping) else None, sort_keys=True)
+
+    shared = [uniform_results(r) for r in runs]
     for r in runs:  # pairs within other runs
         stat, own = seed_stat(r, "gcpo"), seed_stat(r, "gcpo_no_curriculum")
         if r in used or stat is None or own is None or r.params.get("env.task", "vvc") != "vvc":
             continue
-        if r.metrics.get(key) == base.metrics.get(key):
-            continue  # the first run's file, as DVC reports it for an experiment that did not run that stage
+        if shared.count(uniform_results(r)) > 1:
+            continue
         used.append(r)
         changed = ", ".join(f"{k} {v}" for k, v in sorted(r.changed.items()) if not _free(k)) or "no change"
         lines.append(row(f"uniform (GCPO w/o curriculum); {changed}", r, "gcpo_no_curriculum", "–"))
