@@ -276,6 +276,10 @@ def test_gcpo_is_held_against_the_demonstrator_it_learnt_from_on_every_seed():
     assert rows[3].startswith("| energy | D_E^0 | 10M, kl_coef 0.001 | ") and rows[3].endswith("| no |")
     assert text.endswith("Runs: `this`, `beats`, `one-seed-short`, `long`.")
     assert "| – | – | – | not run |" in "\n".join(demonstrator_section([]))
+    # an experiment that did not run GCPO's stages reports this run's file for them: not its row
+    copy = run("copy", dict(energy, **{"train_gcpo.ppo.total_steps": 4_000_000}), [0.52, 0.51], [150.0, 152.0])
+    copy.metrics["metrics/evaluate/gcpo.json"] = runs[0].metrics["metrics/evaluate/gcpo.json"]
+    assert [ln for ln in demonstrator_section([runs[0], copy]) if ln.startswith("| energy")] == []
     none = run("none", energy, [0.0, 0.0], [float("nan"), float("nan")])  # no success: no mean length
     (row,) = [ln for ln in demonstrator_section([none]) if ln.startswith("| energy")]
     assert row.endswith("| 0.00 ± 0.00 / – | 0.0 / –, 0.0 / – | –, – | no |"), row

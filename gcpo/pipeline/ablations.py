@@ -529,6 +529,20 @@ def _success_and_length(run: Run, method: str) -> list[tuple[float, float | None
     return out
 
 
+def _per_seed_results(run: Run, method: str) -> str:
+    m = run.metrics.get(f"metrics/evaluate/{method}.json")
+    return json.dumps(m.get("per_seed") if isinstance(m, Mapping) else None, sort_keys=True)
+
+
+def _baseline_copy(run: Run, base: Run | None, method: str, affects) -> bool:
+    """Whether ``run``'s evaluation of ``method`` is ``base``'s file, as DVC reports it for an
+    experiment that did not run that stage although it changed a key (``affects(key)``) the
+    stage depends on: not ``run``'s own result."""
+    if base is None or run is base or not any(affects(k) for k in run.changed if not _free(k)):
+        return False
+    return _per_seed_results(run, method) == _per_seed_results(base, method) != "null"
+
+
 def demonstrator_section(runs: Sequence[Run]) -> list[str]:
     """GCPO against the demonstrator it learnt from, per run on the F-16 that evaluated both
     (``evaluate_demonstrator``) and changed at most the demonstrator, the demonstration level and
@@ -536,13 +550,16 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
     successes of the PID, BC and GCPO (per seed), and whether GCPO out-flies the PID on every seed
     (:data:`OUT_FLY_LENGTH`)."""
     rows, used = [], []
+    base = runs[0] if runs else None
+    affected_by = {DEMONSTRATOR: lambda k: k == "collect_demos.demonstrator",
+                   "bc": lambda k: k in DEMONSTRATOR_KEYS, "gcpo": lambda k: True}  # fmt: skip
     for r in runs:
         allowed = (k in DEMONSTRATOR_KEYS or k.startswith(PPO_PREFIX) or _free(k) for k in r.changed)
         if r.params.get("env.task", "vvc") != "vvc" or not all(allowed):
             continue
         methods = (DEMONSTRATOR, "bc", "gcpo")
-        stats = {m: seed_stat(r, m) for m in methods}
-        lengths = {m: _mean_length(r, m) for m in methods}
+        stats = {m: None if _baseline_copy(r, base, m, affected_by[m]) else seed_stat(r, m) for m in methods}
+        lengths = {m: _mean_length(r, m) if stats[m] is not None else [] for m in methods}
         if stats[DEMONSTRATOR] is None or stats["gcpo"] is None or not lengths[DEMONSTRATOR]:
             continue
         used.append(r)
@@ -650,16 +667,12 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
     # DVC reports its baseline's metrics file for a stage an experiment did not run: a uniform arm
     # whose per-seed results another run has too (the first run, or a run on other params) is not
     # this run's own
-    def uniform_results(run: Run) -> str:
-        m = run.metrics.get("metrics/evaluate/gcpo_no_curriculum.json")
-        return json.dumps(m.get("per_seed") if isinstance(m, Mapping) else None, sort_keys=True)
-
-    shared = [uniform_results(r) for r in runs]
+    shared = [_per_seed_results(r, "gcpo_no_curriculum") for r in runs]
     for r in runs:  # pairs within other runs
         stat, own = seed_stat(r, "gcpo"), seed_stat(r, "gcpo_no_curriculum")
         if r in used or stat is None or own is None or r.params.get("env.task", "vvc") != "vvc":
             continue
-        if shared.count(uniform_results(r)) > 1:
+        if shared.count(_per_seed_results(r, "gcpo_no_curriculum")) > 1:
             continue
         used.append(r)
         changed = ", ".join(f"{k} {v}" for k, v in sorted(r.changed.items()) if not _free(k)) or "no change"
