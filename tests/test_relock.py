@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -38,8 +39,18 @@ def _repo(d: Path) -> Path:
     return d
 
 
-def test_relock_moves_only_the_changed_deps_hash_and_keeps_a_missing_outputs(tmp_path):
-    d = _repo(tmp_path / "r")
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> Path:
+    return _repo(tmp_path_factory.mktemp("relock") / "r")
+
+
+def _copy(built: Path, dest: Path) -> Path:
+    shutil.copytree(built, dest, symlinks=True)
+    return dest
+
+
+def test_relock_moves_only_the_changed_deps_hash_and_keeps_a_missing_outputs(built, tmp_path):
+    d = _copy(built, tmp_path / "r")
     before = yaml.safe_load((d / "dvc.lock").read_text())["stages"]["make"]
     (d / "lib.py").write_text("VALUE = 3  # the same value\n")
     (d / "out.txt").unlink()  # an output this checkout does not hold
@@ -52,8 +63,8 @@ def test_relock_moves_only_the_changed_deps_hash_and_keeps_a_missing_outputs(tmp
     assert "lib.py" not in status and "out.txt" in status  # only the missing output is left to restore
 
 
-def test_the_proof_compares_outputs_with_their_timings_left_out(tmp_path):
-    a, b = _repo(tmp_path / "a"), _repo(tmp_path / "b")
+def test_the_proof_compares_outputs_with_their_timings_left_out(built, tmp_path):
+    a, b = built, _copy(built, tmp_path / "b")
     (b / "metrics/m.json").write_text(json.dumps({"value": 3, "time_s": 9.5}))  # another run's timing
     lock = yaml.safe_load((b / "dvc.lock").read_text())
     out = {o["path"]: o for o in lock["stages"]["make"]["outs"]}
