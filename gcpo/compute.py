@@ -47,7 +47,11 @@ import multiprocessing as mp
 import multiprocessing.connection
 import os
 import pickle
+import signal
 import socket
+import sys
+import threading
+import time
 from pathlib import Path
 from typing import Any, Callable, Iterator, Protocol, Sequence
 
@@ -263,8 +267,39 @@ def run_jobs(
     return _local_jobs(fn, jobs, n)
 
 
-def _job_process(conn: Any, fn: Callable[..., Any], job: dict[str, Any]) -> None:
-    """A local job's process: its result (or its exception) back through ``conn``."""
+PR_SET_PDEATHSIG = 1
+"""``prctl`` option (linux/prctl.h): the signal this process gets when its parent ends"""
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """End this process when the process ``parent_pid`` that started it ends, however it ends: a
+    stage killed by SIGTERM or SIGKILL skips the clean-up that terminates its job processes, which
+    would otherwise train on to the end with no one to take their results. On Linux the kernel
+    sends this process SIGTERM (``prctl(PR_SET_PDEATHSIG)``); elsewhere a daemon thread checks the
+    parent every second and exits."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            if ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) == 0:
+                if os.getppid() != parent_pid:  # it ended before the call
+                    os._exit(1)
+                return
+        except (OSError, AttributeError):
+            pass
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="gcpo-parent-watch", daemon=True).start()
+
+
+def _job_process(conn: Any, fn: Callable[..., Any], job: dict[str, Any], parent_pid: int) -> None:
+    """A local job's process: its result (or its exception) back through ``conn``; it ends with
+    the process that started it (:func:`die_with_parent`)."""
+    die_with_parent(parent_pid)
     try:
         out = ("ok", _call(fn, job))
     except BaseException as e:  # re-raised in the parent, as a pool does
@@ -289,7 +324,7 @@ def _local_jobs(fn: Callable[..., Any], jobs: Sequence[dict[str, Any]], n: int) 
             while todo and len(running) < n:
                 i = todo.pop(0)
                 parent, child = ctx.Pipe(duplex=False)
-                proc = ctx.Process(target=_job_process, args=(child, fn, jobs[i]))
+                proc = ctx.Process(target=_job_process, args=(child, fn, jobs[i], os.getpid()))
                 proc.start()
                 child.close()
                 running[i] = (proc, parent)
