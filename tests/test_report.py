@@ -353,6 +353,15 @@ def test_the_curriculum_arms_are_ranked_against_uniform_goals_only_when_the_inte
     old1, old2 = (_run(n, {"train_gcpo.ppo.total_steps": t}, {"metrics/evaluate/gcpo.json": _evals([0.8, 0.8], [140.0] * 2),
                                                               "metrics/evaluate/gcpo_no_curriculum.json": dict(older)})
                   for n, t in (("old1", 10**7), ("old2", 4 * 10**6)))  # fmt: skip
+    # a run that trained only the uniform arm is paired with a run on the same params that trained GCPO
+    mega4 = _run("mega-4m", {"collect_demos.demonstrator": "energy", "train_gcpo.ppo.total_steps": 4 * 10**6},
+                 {"metrics/evaluate/gcpo.json": _evals([0.913, 0.873], [132.0, 138.0])})
+    uni4 = _run("uniform-4m", {"collect_demos.demonstrator": "energy", "train_gcpo.ppo.total_steps": 4 * 10**6},
+                {"metrics/evaluate/gcpo.json": base.metrics["metrics/evaluate/gcpo.json"],  # not run: the base's file
+                 "metrics/evaluate/gcpo_no_curriculum.json": _evals([0.96, 0.947], [122.0, 128.0])})  # fmt: skip
+    pair4 = [ln for ln in curriculum_section([base, mega4, uni4]) if ln.startswith("| ") and "4m`" in ln]
+    assert [ln.split(" | ")[1] for ln in pair4] == ["`uniform-4m`", "`mega-4m`"]
+    assert pair4[1].endswith("| below (-6.05 points; the intervals separate) |"), pair4
     lines = curriculum_section([base, buffer, energy, stale, old1, old2])
     assert not [ln for ln in lines if "`stale`" in ln or "`old" in ln]
     assert lines[-1] == "Runs: `this run (params.yaml)`, `buffer`, `energy`."

@@ -668,18 +668,33 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
     # whose per-seed results another run has too (the first run, or a run on other params) is not
     # this run's own
     shared = [_per_seed_results(r, "gcpo_no_curriculum") for r in runs]
-    for r in runs:  # pairs within other runs
-        stat, own = seed_stat(r, "gcpo"), seed_stat(r, "gcpo_no_curriculum")
-        if r in used or stat is None or own is None or r.params.get("env.task", "vvc") != "vvc":
+
+    def own_gcpo(r: Run) -> bool:
+        return seed_stat(r, "gcpo") is not None and not _baseline_copy(r, base, "gcpo", lambda k: True)
+
+    for r in runs:  # pairs within other runs; GCPO from r, or from a run on the same params
+        own = seed_stat(r, "gcpo_no_curriculum")
+        if r in used or own is None or r.params.get("env.task", "vvc") != "vvc":
             continue
         if shared.count(_per_seed_results(r, "gcpo_no_curriculum")) > 1:
             continue
-        used.append(r)
+        mega = r if own_gcpo(r) else next((q for q in runs if q is not base and q is not r and own_gcpo(q)
+                                           and _same_params(q, r)), None)  # fmt: skip
+        if mega is None:
+            continue
+        used.extend(x for x in (r, mega) if x not in used)
         changed = ", ".join(f"{k} {v}" for k, v in sorted(r.changed.items()) if not _free(k)) or "no change"
+        stat = seed_stat(mega, "gcpo")
         lines.append(row(f"uniform (GCPO w/o curriculum); {changed}", r, "gcpo_no_curriculum", "–"))
-        lines.append(row(f"{_arm_label(r)}; {changed}", r, "gcpo",
-                         _against(success_ci(r, "gcpo"), stat[0], success_ci(r, "gcpo_no_curriculum"), own[0])))
+        lines.append(row(f"{_arm_label(mega)}; {changed}", mega, "gcpo",
+                         _against(success_ci(mega, "gcpo"), stat[0], success_ci(r, "gcpo_no_curriculum"), own[0])))
     return [*head, *lines, "", _used(used)]
+
+
+def _same_params(a: Run, b: Run) -> bool:
+    """Whether two runs ran with the same params but for :data:`FREE_KEYS`."""
+    return all(_free(k) or (k in a.params and k in b.params and _same(a.params[k], b.params[k]))
+               for k in set(a.params) | set(b.params))  # fmt: skip
 
 
 BUDGET_TARGETS: tuple[tuple[int, float], ...] = ((4_000_000, 85.0), (10_000_000, 95.0))
