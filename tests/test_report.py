@@ -280,6 +280,13 @@ def test_gcpo_is_held_against_the_demonstrator_it_learnt_from_on_every_seed():
     copy = run("copy", dict(energy, **{"train_gcpo.ppo.total_steps": 4_000_000}), [0.52, 0.51], [150.0, 152.0])
     copy.metrics["metrics/evaluate/gcpo.json"] = runs[0].metrics["metrics/evaluate/gcpo.json"]
     assert [ln for ln in demonstrator_section([runs[0], copy]) if ln.startswith("| energy")] == []
+    # GCPO w/o curriculum, where a run evaluated it, is a row of its own
+    both = run("both", energy, [0.90, 0.88], [140.0, 142.0])
+    both.metrics["metrics/evaluate/gcpo_no_curriculum.json"] = _evals([0.96, 0.95], [122.0, 128.0])
+    both.params["train_gcpo.ppo.total_steps"] = 1_600_000
+    rows2 = [ln for ln in demonstrator_section([runs[0], both]) if ln.startswith("| energy")]
+    assert len(rows2) == 2 and rows2[1].startswith("| energy | D_E^0 | 1.6M, uniform goals (w/o curriculum) | 99.00 ± 0.00")
+    assert rows2[1].endswith("| 96.0 / 122.0, 95.0 / 128.0 | 0.96, 1.01 | no |")
     none = run("none", energy, [0.0, 0.0], [float("nan"), float("nan")])  # no success: no mean length
     (row,) = [ln for ln in demonstrator_section([none]) if ln.startswith("| energy")]
     assert row.endswith("| 0.00 ± 0.00 / – | 0.0 / –, 0.0 / – | –, – | no |"), row

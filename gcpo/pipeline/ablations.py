@@ -548,36 +548,45 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
     (``evaluate_demonstrator``) and changed at most the demonstrator, the demonstration level and
     GCPO's PPO settings (:data:`PPO_PREFIX`, named in the row): NMR success and mean length of
     successes of the PID, BC and GCPO (per seed), and whether GCPO out-flies the PID on every seed
-    (:data:`OUT_FLY_LENGTH`)."""
+    (:data:`OUT_FLY_LENGTH`); a run's GCPO w/o curriculum (uniform goals) is a row of its own."""
     rows, used = [], []
     base = runs[0] if runs else None
     affected_by = {DEMONSTRATOR: lambda k: k == "collect_demos.demonstrator",
                    "bc": lambda k: k in DEMONSTRATOR_KEYS, "gcpo": lambda k: True}  # fmt: skip
+    uniform = [_per_seed_results(r, "gcpo_no_curriculum") for r in runs]
     for r in runs:
         allowed = (k in DEMONSTRATOR_KEYS or k.startswith(PPO_PREFIX) or _free(k) for k in r.changed)
         if r.params.get("env.task", "vvc") != "vvc" or not all(allowed):
             continue
-        methods = (DEMONSTRATOR, "bc", "gcpo")
+        methods = (DEMONSTRATOR, "bc")
         stats = {m: None if _baseline_copy(r, base, m, affected_by[m]) else seed_stat(r, m) for m in methods}
         lengths = {m: _mean_length(r, m) if stats[m] is not None else [] for m in methods}
-        if stats[DEMONSTRATOR] is None or stats["gcpo"] is None or not lengths[DEMONSTRATOR]:
+        if stats[DEMONSTRATOR] is None or not lengths[DEMONSTRATOR]:
             continue
-        used.append(r)
-        cells = ["not run" if stats[m] is None
-                 else f"{stats[m][0]:.2f} ± {stats[m][1]:.2f} / "
-                      + (f"{mean_std(lengths[m])[0]:.1f}" if lengths[m] else "–") for m in methods]  # fmt: skip
-        pairs = _success_and_length(r, "gcpo")
-        seeds = ", ".join(f"{v:.1f} / " + ("–" if n is None else f"{n:.1f}") for v, n in pairs)
-        ratio = [None if n is None else n / lengths[DEMONSTRATOR][0] for _, n in pairs]
-        out = bool(pairs) and all(v >= stats[DEMONSTRATOR][0] for v, _ in pairs) and all(
-            x is not None and x <= OUT_FLY_LENGTH for x in ratio)
         budget = r.params.get(f"{PPO_PREFIX}total_steps")
-        trained = ", ".join([_steps_label(int(budget)) if isinstance(budget, (int, float)) else "?"]
-                            + [f"{k[len(PPO_PREFIX):]} {r.changed[k]}" for k in sorted(r.changed)
-                               if k.startswith(PPO_PREFIX) and k != f"{PPO_PREFIX}total_steps"])  # fmt: skip
-        rows.append(f"| {r.params.get('collect_demos.demonstrator')} | D_E^{r.params.get('pretrain_bc.demos')} | "
-                    + f"{trained} | " + " | ".join(cells) + f" | {seeds} | {', '.join('–' if x is None else f'{x:.2f}' for x in ratio)} | "
-                    + ("yes" if out else "no") + " |")
+        trained = [_steps_label(int(budget)) if isinstance(budget, (int, float)) else "?"] + [
+            f"{k[len(PPO_PREFIX):]} {r.changed[k]}" for k in sorted(r.changed)
+            if k.startswith(PPO_PREFIX) and k != f"{PPO_PREFIX}total_steps"]  # fmt: skip
+        for variant, label in (("gcpo", []), ("gcpo_no_curriculum", ["uniform goals (w/o curriculum)"])):
+            stat = seed_stat(r, variant)
+            if stat is None or _baseline_copy(r, base, variant, affected_by["gcpo"]):
+                continue
+            if variant != "gcpo" and r is not base and uniform.count(_per_seed_results(r, variant)) > 1:
+                continue  # DVC's copy of a baseline's file (see curriculum_section)
+            if r not in used:
+                used.append(r)
+            length = _mean_length(r, variant)
+            cells = [*("not run" if stats[m] is None else f"{stats[m][0]:.2f} ± {stats[m][1]:.2f} / "
+                       + (f"{mean_std(lengths[m])[0]:.1f}" if lengths[m] else "–") for m in methods),
+                     f"{stat[0]:.2f} ± {stat[1]:.2f} / " + (f"{mean_std(length)[0]:.1f}" if length else "–")]  # fmt: skip
+            pairs = _success_and_length(r, variant)
+            seeds = ", ".join(f"{v:.1f} / " + ("–" if n is None else f"{n:.1f}") for v, n in pairs)
+            ratio = [None if n is None else n / lengths[DEMONSTRATOR][0] for _, n in pairs]
+            out = bool(pairs) and all(v >= stats[DEMONSTRATOR][0] for v, _ in pairs) and all(
+                x is not None and x <= OUT_FLY_LENGTH for x in ratio)
+            rows.append(f"| {r.params.get('collect_demos.demonstrator')} | D_E^{r.params.get('pretrain_bc.demos')} | "
+                        + f"{', '.join(trained + label)} | " + " | ".join(cells) + f" | {seeds} | "
+                        + f"{', '.join('–' if x is None else f'{x:.2f}' for x in ratio)} | " + ("yes" if out else "no") + " |")
     return [
         "## GCPO against the demonstrator it learnt from",
         "",
@@ -586,7 +595,8 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
         f"GCPO out-flies its demonstrator when every seed succeeds at least as often and its successes take at most "
         f"{OUT_FLY_LENGTH} of the PID's mean length. Runs: this one, and experiments that changed only the "
         "demonstrator, the demonstration level (`pretrain_bc.demos`) and GCPO's PPO settings (`train_gcpo.ppo`: "
-        "its budget and the settings a row names beside it).",
+        "its budget and the settings a row names beside it); GCPO w/o curriculum (uniform behavioural goals) is a "
+        "row of its own where a run evaluated it.",
         "",
         "| PID | BC on | GCPO trained | PID | BC | GCPO | GCPO per seed | GCPO length / PID's | out-flies the PID |",
         "|---|---|---|---|---|---|---|---|---|",
