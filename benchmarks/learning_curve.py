@@ -128,16 +128,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config", action="append", default=None,
                    help="NAME=KEY=VALUE[,KEY=VALUE...] overrides of train_gcpo (repeatable)")
     p.add_argument("--models", default=str(record.REPO / "models"), help="the pipeline's models folder")
-    p.add_argument("--record-name", default="learning_curve",
-                   help="name of the record (benchmarks/results/NAME.json; default: learning_curve)")
+    record.add_record_name(p, "learning_curve")
     p.add_argument("--dry-run", action="store_true",
                    help="print each configuration's validated train_gcpo section as JSON and stop")
     record.add_arguments(p)
     a = p.parse_args(argv)
     if (a.steps is not None and a.steps < 1) or a.chunk < 1 or a.goals < 1:
         p.error("--steps, --chunk and --goals must be >= 1")
-    if not a.record_name.startswith("learning_curve") or not a.record_name.replace("_", "").replace("-", "").isalnum():
-        p.error(f"--record-name {a.record_name!r}: a name starting with 'learning_curve', of letters, digits, '_' and '-'")
+    record.check_record_name(p, a.record_name, "learning_curve")
     from gcpo.config import ParamsError, to_dict
 
     try:

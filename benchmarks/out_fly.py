@@ -15,10 +15,11 @@ its ``seed_<s>`` policies) on the same ``--goals`` seeded goals of ``params.yaml
   held by the aircraft (a turn at the g limit, a speed change at full thrust, the NMR's ``n_r``
   holding steps at the end of every success).
 
-Prints JSON (also written to ``benchmarks/results/out_fly.json``, ``record.py``).
+Prints JSON (also written to ``benchmarks/results/out_fly.json``, ``record.py``; ``--record-name
+NAME`` writes ``NAME.json``, so that another run's policies keep a record beside it).
 
     python benchmarks/out_fly.py --models models/gcpo [--run NAME] [--demonstrator energy] [--goals 500]
-                                 [--goal-seed 777] [--seeds 0,1]
+                                 [--goal-seed 777] [--seeds 0,1] [--record-name out_fly]
 
 An experiment's policies: ``dvc exp apply NAME && dvc checkout models/gcpo`` (from the DVC cache
 that ran it), then ``--models models/gcpo --run NAME``.
@@ -105,8 +106,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--goals", type=int, default=500)
     ap.add_argument("--goal-seed", type=int, default=777)
     ap.add_argument("--seeds", default="0,1")
+    record.add_record_name(ap, "out_fly")
     record.add_arguments(ap)
     args = ap.parse_args(argv)
+    record.check_record_name(ap, args.record_name, "out_fly")
     import torch
 
     from gcpo.config import EnvParams, EvaluateParams, load_section
@@ -151,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
         pol = evaluate_policy_on_goals(load_actor("gcpo", str(args.models / f"seed_{s}")), goals, **kw)
         out["per_seed"][str(s)] = compare(pid, pol, angles, dv)
         print(f"seed {s}: {out['per_seed'][str(s)]['gcpo_success_nmr']:.3f}", file=sys.stderr, flush=True)
-    record.save("out_fly", out, args)
+    record.save(args.record_name, out, args)
     return 0
 
 

@@ -46,6 +46,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--no-save", action="store_true", help="print the record only")
 
 
+def add_record_name(parser: argparse.ArgumentParser, default: str) -> None:
+    """``--record-name NAME``: the record goes to ``NAME.json`` instead of ``default.json`` (a run
+    beside the one that is kept, e.g. tuning against a baseline)."""
+    parser.add_argument("--record-name", default=default,
+                        help=f"name of the record (benchmarks/results/NAME.json; default: {default})")  # fmt: skip
+
+
+def check_record_name(parser: argparse.ArgumentParser, name: str, default: str) -> None:
+    """Refuse (``parser.error``) a ``--record-name`` that does not start with ``default`` or holds
+    other characters than letters, digits, ``_`` and ``-``."""
+    if not name.startswith(default) or not name.replace("_", "").replace("-", "").isalnum():
+        parser.error(f"--record-name {name!r}: a name starting with {default!r}, of letters, digits, '_' and '-'")
+
+
 def _cpuinfo_model() -> str:
     try:
         with open("/proc/cpuinfo") as fh:

@@ -75,3 +75,8 @@ def test_out_fly_names_the_seed_folders_that_hold_no_policy(tmp_path):
     assert p.returncode == 1
     assert p.stderr.strip().splitlines()[-1] == (
         f"error: --models {tmp_path}: no final_policy.pt in {tmp_path / 'seed_0'}, {tmp_path / 'seed_1'}")
+
+
+def test_out_fly_keeps_another_runs_record_under_its_own_name_only(tmp_path):
+    p = _script("out_fly.py", "--models", str(tmp_path), "--record-name", "other", "--no-save")
+    assert p.returncode == 2 and "--record-name 'other': a name starting with 'out_fly'" in p.stderr
