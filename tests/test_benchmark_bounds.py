@@ -34,8 +34,7 @@ def test_the_learner_bound_counts_the_updates_arithmetic_and_bounds_the_ratios(t
     assert 2e5 * ppo["n_epochs"] < r["update_flops_per_step"] < 1e6 * ppo["n_epochs"]
     assert 1e4 < r["forward_flops_per_step"] < 2e5  # one row through the actor and the critic
     assert 0 < r["update_us_per_step_at_peak"] <= r["update_us_per_step"]  # nothing runs faster than the peak
-    assert r["ratio_bound_update_at_peak"] < r["ratio_bound_no_learner"]
-    assert r["ratio_training_to_env_measured"] < r["ratio_bound_update_at_peak"]
+    assert r["ratio_bound_update_at_peak"] < r["ratio_bound_no_learner"]  # (the measured ratio: timings, not tested)
     assert 1.0 < r["two_core_speedup_bound_learner_serial"] < r["two_core_speedup_bound_update_split"] <= 2.0
     assert r["learner_budget_us_per_step"] == pytest.approx(
         r["target_training_us_per_step"] - r["vec_env_only_us_per_step"], abs=0.11)

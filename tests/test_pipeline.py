@@ -55,7 +55,8 @@ def test_repro_then_curriculum_change_reruns_only_training_and_evaluation(repo, 
     pid = json.loads((d / "metrics/evaluate/demonstrator.json").read_text())
     assert pid["demonstrator"] == "classic" and pid["seeds"] == [0] and 0.0 <= pid["success_rate_nmr"] <= 1.0
     assert f"| D_E^{demos} | PID demonstrator (classic) |" in report
-    assert f"| classic | D_E^{demos} | {100 * pid['success_rate_nmr']:.2f} ± 0.00 / " in report  # GCPO held against it
+    held = [ln for ln in report.splitlines() if ln.startswith(f"| classic | D_E^{demos} | ")]  # GCPO held against it
+    assert held and all(f" | {100 * pid['success_rate_nmr']:.2f} ± 0.00 / " in ln for ln in held), held
     assert (d / "plots/train_gcpo/gcpo/success.png").stat().st_size > 0
     _run(["git", "add", "-A"], d, env)
     _run(["git", "commit", "-qm", "first run"], d, env)
