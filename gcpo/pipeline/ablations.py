@@ -534,6 +534,14 @@ def _per_seed_results(run: Run, method: str) -> str:
     return json.dumps(m.get("per_seed") if isinstance(m, Mapping) else None, sort_keys=True)
 
 
+def _shared_uniform(runs: Sequence[Run]) -> list[Run]:
+    """The runs other than the first whose GCPO w/o curriculum results another run has too: DVC's
+    copy of a baseline's metrics file for an experiment that did not run that stage (the first
+    run's, or an older commit's shared by several experiments), not their own."""
+    files = [_per_seed_results(r, "gcpo_no_curriculum") for r in runs]
+    return [r for r, f in zip(runs[1:], files[1:]) if files.count(f) > 1]
+
+
 def _baseline_copy(run: Run, base: Run | None, method: str, affects) -> bool:
     """Whether ``run``'s evaluation of ``method`` is ``base``'s file, as DVC reports it for an
     experiment that did not run that stage although it changed a key (``affects(key)``) the
@@ -553,7 +561,7 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
     base = runs[0] if runs else None
     affected_by = {DEMONSTRATOR: lambda k: k == "collect_demos.demonstrator",
                    "bc": lambda k: k in DEMONSTRATOR_KEYS, "gcpo": lambda k: True}  # fmt: skip
-    uniform = [_per_seed_results(r, "gcpo_no_curriculum") for r in runs]
+    copied = _shared_uniform(runs)
     for r in runs:
         allowed = (k in DEMONSTRATOR_KEYS or k.startswith(PPO_PREFIX) or _free(k) for k in r.changed)
         if r.params.get("env.task", "vvc") != "vvc" or not all(allowed):
@@ -571,8 +579,8 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
             stat = seed_stat(r, variant)
             if stat is None or _baseline_copy(r, base, variant, affected_by["gcpo"]):
                 continue
-            if variant != "gcpo" and r is not base and uniform.count(_per_seed_results(r, variant)) > 1:
-                continue  # DVC's copy of a baseline's file (see curriculum_section)
+            if variant != "gcpo" and r in copied:
+                continue
             if r not in used:
                 used.append(r)
             length = _mean_length(r, variant)
@@ -674,10 +682,7 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
             continue
         used.append(r)
         lines.append(row(_arm_label(r), r, "gcpo", _against(success_ci(r, "gcpo"), stat[0], ref_ci, ref[0])))
-    # DVC reports its baseline's metrics file for a stage an experiment did not run: a uniform arm
-    # whose per-seed results another run has too (the first run, or a run on other params) is not
-    # this run's own
-    shared = [_per_seed_results(r, "gcpo_no_curriculum") for r in runs]
+    copied = _shared_uniform(runs)
 
     def own_gcpo(r: Run) -> bool:
         return seed_stat(r, "gcpo") is not None and not _baseline_copy(r, base, "gcpo", lambda k: True)
@@ -686,7 +691,7 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
         own = seed_stat(r, "gcpo_no_curriculum")
         if r in used or own is None or r.params.get("env.task", "vvc") != "vvc":
             continue
-        if shared.count(_per_seed_results(r, "gcpo_no_curriculum")) > 1:
+        if r in copied:
             continue
         mega = r if own_gcpo(r) else next((q for q in runs if q is not base and q is not r and own_gcpo(q)
                                            and _same_params(q, r)), None)  # fmt: skip
