@@ -287,6 +287,11 @@ def test_gcpo_is_held_against_the_demonstrator_it_learnt_from_on_every_seed():
     rows2 = [ln for ln in demonstrator_section([runs[0], both]) if ln.startswith("| energy")]
     assert len(rows2) == 2 and rows2[1].startswith("| energy | D_E^0 | 1.6M, uniform goals (w/o curriculum) | 99.00 ± 0.00")
     assert rows2[1].endswith("| 96.0 / 122.0, 95.0 / 128.0 | 0.96, 1.01 | no |")
+    # two runs on the same params give the same results: one row
+    twin = run("twin", energy, [0.90, 0.88], [140.0, 142.0])
+    twin.params["train_gcpo.ppo.total_steps"] = 1_600_000
+    rows3 = [ln for ln in demonstrator_section([runs[0], both, twin]) if ln.startswith("| energy")]
+    assert rows3 == rows2
     none = run("none", energy, [0.0, 0.0], [float("nan"), float("nan")])  # no success: no mean length
     (row,) = [ln for ln in demonstrator_section([none]) if ln.startswith("| energy")]
     assert row.endswith("| 0.00 ± 0.00 / – | 0.0 / –, 0.0 / – | –, – | no |"), row

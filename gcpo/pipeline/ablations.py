@@ -592,9 +592,11 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
             ratio = [None if n is None else n / lengths[DEMONSTRATOR][0] for _, n in pairs]
             out = bool(pairs) and all(v >= stats[DEMONSTRATOR][0] for v, _ in pairs) and all(
                 x is not None and x <= OUT_FLY_LENGTH for x in ratio)
-            rows.append(f"| {r.params.get('collect_demos.demonstrator')} | D_E^{r.params.get('pretrain_bc.demos')} | "
-                        + f"{', '.join(trained + label)} | " + " | ".join(cells) + f" | {seeds} | "
-                        + f"{', '.join('–' if x is None else f'{x:.2f}' for x in ratio)} | " + ("yes" if out else "no") + " |")
+            line = (f"| {r.params.get('collect_demos.demonstrator')} | D_E^{r.params.get('pretrain_bc.demos')} | "
+                    + f"{', '.join(trained + label)} | " + " | ".join(cells) + f" | {seeds} | "
+                    + f"{', '.join('–' if x is None else f'{x:.2f}' for x in ratio)} | " + ("yes" if out else "no") + " |")
+            if line not in rows:  # two runs on the same params (one of them trained another arm too)
+                rows.append(line)
     return [
         "## GCPO against the demonstrator it learnt from",
         "",

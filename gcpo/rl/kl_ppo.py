@@ -40,10 +40,80 @@ from torch.nn import functional as F
 DEFAULT_LOG_STD = -1.6
 
 
-def gaussian_kl(reference: Distribution, current: Distribution) -> th.Tensor:
-    """``KL(reference || current)`` per sample, summed over action dims (analytic, diagonal Gaussians)."""
-    kl = th.distributions.kl_divergence(reference.distribution, current.distribution)
+def gaussian_kl(reference: "Distribution | th.distributions.Normal", current: Distribution) -> th.Tensor:
+    """``KL(reference || current)`` per sample, summed over action dims (analytic, diagonal
+    Gaussians); ``reference`` is an SB3 distribution or the torch ``Normal`` inside one."""
+    ref = reference if isinstance(reference, th.distributions.Distribution) else reference.distribution
+    kl = th.distributions.kl_divergence(ref, current.distribution)
     return kl.sum(dim=-1) if kl.dim() > 1 else kl
+
+
+class _ReferenceCache:
+    """The frozen reference policy's action distribution at every state of a rollout, computed
+    once per update instead of once per minibatch and epoch.
+
+    The reference does not change during an update and the minibatches are rows of the rollout
+    buffer, so its Gaussian (mean and std per row) is computed on the buffer's rows in blocks of
+    ``batch_size`` (the rows a minibatch has) and each minibatch takes its rows by index: the same
+    numbers as a forward pass on the minibatch itself wherever the CPU's matrix kernels give a
+    row the same result whichever rows share its block (the case for blocks of full minibatches:
+    ``tests/rl/test_kl_ppo.py`` checks the update bit for bit against the per-minibatch forward).
+    Where the buffer does not split into full minibatches, or the reference's distribution is not
+    a torch ``Normal``, every minibatch runs the reference's forward pass as before.
+    """
+
+    def __init__(self, reference: ActorCriticPolicy, buffer: RolloutBuffer, batch_size: int) -> None:
+        self.reference = reference
+        self.buffer = buffer
+        self.batch_size = int(batch_size)
+        size = buffer.buffer_size * buffer.n_envs
+        self.enabled = type(buffer) is RolloutBuffer and size % self.batch_size == 0
+        self.rows: np.ndarray | None = None  # the buffer rows of the current minibatch
+        self.loc: th.Tensor | None = None
+        self.scale: th.Tensor | None = None
+
+    def minibatches(self):
+        """``buffer.get(batch_size)``, noting each minibatch's buffer rows."""
+        if not self.enabled:
+            yield from self.buffer.get(self.batch_size)
+            return
+        buffer = self.buffer
+        take = buffer._get_samples
+
+        def samples(batch_inds: np.ndarray, env=None):
+            self.rows = batch_inds
+            return take(batch_inds, env)
+
+        buffer._get_samples = samples  # type: ignore[method-assign]  # the instance only, for this update
+        try:
+            yield from buffer.get(self.batch_size)
+        finally:
+            del buffer._get_samples
+            self.rows = None
+
+    def distribution(self, observations: th.Tensor) -> "Distribution | th.distributions.Normal":
+        """The reference's distribution at a minibatch's ``observations`` (no grad)."""
+        if self.enabled and self.loc is None:
+            self._fill()
+        if not self.enabled or self.rows is None:
+            with th.no_grad():
+                return self.reference.get_distribution(observations)
+        rows = th.as_tensor(self.rows)
+        assert self.loc is not None and self.scale is not None
+        return th.distributions.Normal(self.loc[rows], self.scale[rows])
+
+    def _fill(self) -> None:
+        obs = self.buffer.to_torch(self.buffer.observations)  # flattened by the first get()
+        locs, scales = [], []
+        with th.no_grad():
+            for start in range(0, len(obs), self.batch_size):
+                normal = self.reference.get_distribution(obs[start : start + self.batch_size]).distribution
+                if not isinstance(normal, th.distributions.Normal):
+                    self.enabled = False
+                    return
+                locs.append(normal.loc)
+                scales.append(normal.scale)
+        self.loc, self.scale = th.cat(locs), th.cat(scales)
 
 
 def frozen_copy(policy: BasePolicy, *, device: th.device | str | None = None) -> BasePolicy:
@@ -323,9 +393,10 @@ class KLRegularizedPPO(PPO):
         kl_refs: list[float] = []
 
         continue_training = True
+        reference = _ReferenceCache(self.reference_policy, self.rollout_buffer, self.batch_size)
         for epoch in range(self.n_epochs):
             approx_kl_divs = []
-            for rollout_data in self.rollout_buffer.get(self.batch_size):
+            for rollout_data in reference.minibatches():
                 actions = rollout_data.actions
                 if isinstance(self.action_space, spaces.Discrete):
                     actions = rollout_data.actions.long().flatten()
@@ -372,8 +443,7 @@ class KLRegularizedPPO(PPO):
                 loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
 
                 # --- the KL towards the frozen reference policy
-                with th.no_grad():
-                    ref_distribution = self.reference_policy.get_distribution(rollout_data.observations)
+                ref_distribution = reference.distribution(rollout_data.observations)
                 if self.kl_coef > 0:
                     kl_ref = gaussian_kl(ref_distribution, distribution).mean()
                     loss = loss + self.kl_coef * kl_ref

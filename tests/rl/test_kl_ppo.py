@@ -141,3 +141,51 @@ def test_plain_model_refuses_sde_calibration(env_kwargs):
     model = KLRegularizedPPO("MlpPolicy", make_vec_env(env_kwargs=env_kwargs, n_envs=1, seed=0), **PPO_KW)
     with pytest.raises(ValueError, match="use_sde=True"):
         model.calibrate_sde(-1.6)
+
+
+@pytest.mark.parametrize("n_envs,n_steps,batch_size", [(2, 64, 64), (16, 256, 1024), (2, 48, 64)])
+def test_reference_computed_once_per_update_is_bit_identical(env_kwargs, monkeypatch, n_envs, n_steps, batch_size):
+    """The reference's Gaussian at every buffer row, computed once per update (blocks of a
+    minibatch's size) and indexed per minibatch, gives the update of a forward pass per minibatch,
+    bit for bit: at the test shapes, at the default 16 x 256 rows with minibatches of 1024, and
+    where the buffer does not split into full minibatches (96 rows, 64 per minibatch: no cache)."""
+    import gcpo.rl.kl_ppo as kl_ppo
+
+    def run(cached: bool):
+        env = make_vec_env(env_kwargs=env_kwargs, n_envs=n_envs, seed=3, reward_scale=0.01)
+        kw = {**PPO_KW, "n_steps": n_steps, "batch_size": batch_size, "use_sde": True}
+        model = KLRegularizedPPO("MlpPolicy", env, kl_coef=0.05, **kw)
+        other = KLRegularizedPPO("MlpPolicy", env, **{**kw, "seed": 11})  # a reference with other weights
+        model.set_reference_policy(other.policy)
+        fills = []
+        fill = kl_ppo._ReferenceCache._fill
+
+        def counted(self):
+            fills.append(len(self.buffer.observations))
+            fill(self)
+
+        with monkeypatch.context() as m:
+            m.setattr(kl_ppo._ReferenceCache, "_fill", counted)
+            if not cached:
+                init = kl_ppo._ReferenceCache.__init__
+
+                def off(self, *a, **k):
+                    init(self, *a, **k)
+                    self.enabled = False
+
+                m.setattr(kl_ppo._ReferenceCache, "__init__", off)
+            model.learn(2 * n_envs * n_steps)
+        return model, fills
+
+    cached, fills = run(True)
+    plain, none = run(False)
+    assert not none
+    full = (n_envs * n_steps) % batch_size == 0
+    assert fills == ([n_envs * n_steps] * 2 if full else [])  # once per update, on the whole buffer
+    a, b = cached.policy.state_dict(), plain.policy.state_dict()
+    for k in a:
+        assert th.equal(a[k], b[k]), k
+    sa, sb = cached.policy.optimizer.state_dict()["state"], plain.policy.optimizer.state_dict()["state"]
+    for k in sa:
+        assert th.equal(sa[k]["exp_avg_sq"], sb[k]["exp_avg_sq"])
+    assert cached.last_kl_ref == plain.last_kl_ref and cached.last_kl_ref > 0
