@@ -1,5 +1,5 @@
-"""The learner-bound benchmark's derived figures hang together; the out-fly benchmark's per-goal
-comparison counts what it says."""
+"""The learner-bound benchmark's derived figures hang together; the update-cost benchmark compares the two
+reference paths; the out-fly benchmark's per-goal comparison counts what it says."""
 
 from __future__ import annotations
 
@@ -38,6 +38,19 @@ def test_the_learner_bound_counts_the_updates_arithmetic_and_bounds_the_ratios(t
     assert 1.0 < r["two_core_speedup_bound_learner_serial"] < r["two_core_speedup_bound_update_split"] <= 2.0
     assert r["learner_budget_us_per_step"] == pytest.approx(
         r["target_training_us_per_step"] - r["vec_env_only_us_per_step"], abs=0.11)
+
+
+@pytest.mark.slow
+def test_the_update_cost_benchmark_times_both_reference_paths_and_finds_the_same_update(tmp_path):
+    p = _script("update_cost.py", "--repeats", "1", "--results-dir", str(tmp_path))
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)["result"]
+    assert r["same_update"] is True
+    assert r["rows_per_update"] == 4096 and r["minibatches_per_update"] == 20  # params.yaml: 16 x 256, 1024, 5 epochs
+    assert set(r["update_us_per_step"]) == {"cached", "per_minibatch"} and all(v > 0 for v in r["update_us_per_step"].values())
+    assert 0 < sum(r["op_share_cached_update"].values()) <= 1.0
+    assert r["op_calls_cached_update"]["aten::tanh"] == 20 * 4 + 4 * 2  # 2 tanh per net per minibatch, 2 per reference block (4 of them)
+    assert (tmp_path / "update_cost.json").exists()
 
 
 def _result(success: list[bool], length: list[int]) -> SimpleNamespace:
