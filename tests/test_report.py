@@ -374,6 +374,16 @@ def test_the_curriculum_arms_are_ranked_against_uniform_goals_only_when_the_inte
     pair4 = [ln for ln in curriculum_section([base, mega4, uni4]) if ln.startswith("| ") and "4m`" in ln]
     assert [ln.split(" | ")[1] for ln in pair4] == ["`uniform-4m`", "`mega-4m`"]
     assert pair4[1].endswith("| below (-6.05 points; the intervals separate) |"), pair4
+    # ... or with a longer GCPO run on the same params that kept a checkpoint at its budgets
+    long = _budget_run("mega-10m", 10**7, [0.87, 0.91], {1_600_000: [0.54, 0.66], 4_000_000: [0.706, 0.688]})
+    uni = _budget_run("uniform-d1-4m", 4 * 10**6, [0.80, 0.82], {1_600_000: [0.6, 0.54]})
+    uni.metrics["metrics/evaluate/gcpo_no_curriculum.json"] = uni.metrics.pop("metrics/evaluate/gcpo.json")
+    uni.metrics["metrics/evaluate/gcpo.json"] = base.metrics["metrics/evaluate/gcpo.json"]  # not run: the base's file
+    rows_b = [ln for ln in curriculum_section([base, long, uni]) if ln.startswith("| ") and "m`" in ln]
+    assert [ln.split(" | ")[1] for ln in rows_b] == ["`uniform-d1-4m`", "`mega-10m`"] * 2
+    assert rows_b[0].startswith("| uniform (GCPO w/o curriculum); no change, at 1.6M steps | `uniform-d1-4m` | 57.00 ± 3.00 [")
+    assert rows_b[3].startswith("| MEGA, candidates from the mixture, N 32, κ 0.9; no change, at 4M steps | `mega-10m` | ")
+    assert rows_b[3].endswith("| 70.6 / 68.8 | below (-11.30 points; the intervals separate) |"), rows_b
     lines = curriculum_section([base, buffer, energy, stale, old1, old2])
     assert not [ln for ln in lines if "`stale`" in ln or "`old" in ln]
     assert lines[-1] == "Runs: `this run (params.yaml)`, `buffer`, `energy`."

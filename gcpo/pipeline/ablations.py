@@ -658,14 +658,19 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
     ``train_gcpo.curriculum`` (and :data:`FREE_KEYS`); each arm against uniform goals, ranked only
     when the 95 % intervals separate. Then every other run on the F-16 that evaluated both GCPO and
     GCPO w/o curriculum (another demonstration set, budget, ...): its pair, its GCPO ranked against
-    its own uniform goals."""
+    its own uniform goals. A run that evaluated only GCPO w/o curriculum is paired with a GCPO run on
+    the same params, or else with one on the same params but :data:`BUDGET_KEYS`, at each budget
+    both evaluated (checkpoints and final policies, :func:`_points`)."""
     head = ["## Self-curriculum arms", "",
             "GCPO's NMR success % on the evaluation goals per source of behavioural goals (mean ± std over seeds "
             "[95 % interval]): this run's GCPO and GCPO w/o curriculum (uniform goals on the desired space), and "
             "the experiments that differ from this run only in `train_gcpo.curriculum` (the sampler, MEGA's "
             "candidates, N, κ, the mixture). Each arm is ranked against uniform goals only when the two "
             "intervals separate. Below them, the experiments that trained GCPO w/o curriculum too on other "
-            "params (named by what they changed), each GCPO against its own run's uniform goals.", "",
+            "params (named by what they changed), each GCPO against its own run's uniform goals; a run that trained "
+            "only the uniform arm is paired with a GCPO run on the same params, or on the same params but the budget "
+            "at every budget both evaluated (a checkpoint of the longer run is the policy a run of that budget ends "
+            "with).", "",
             "| behavioural goals | run | GCPO NMR % | per seed | against uniform goals |", "|---|---|---|---|---|"]
     base = runs[0] if runs and runs[0].params.get("env.task", "vvc") == "vvc" else None
     ref = seed_stat(base, "gcpo_no_curriculum") if base is not None else None
@@ -686,6 +691,11 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
         lines.append(row(_arm_label(r), r, "gcpo", _against(success_ci(r, "gcpo"), stat[0], ref_ci, ref[0])))
     copied = _shared_uniform(runs)
 
+    def point_row(label: str, run: Run, pt: BudgetPoint, verdict: str) -> str:
+        mean, std = mean_std([100.0 * v for v in pt.success])
+        per_seed = " / ".join(f"{100.0 * v:.1f}" for v in pt.success)
+        return f"| {label} | `{run.name}` | {mean:.2f} ± {std:.2f} {fmt_ci(_budget_ci(pt))} | {per_seed} | {verdict} |"
+
     def own_gcpo(r: Run) -> bool:
         return seed_stat(r, "gcpo") is not None and not _baseline_copy(r, base, "gcpo", lambda k: True)
 
@@ -697,10 +707,27 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
             continue
         mega = r if own_gcpo(r) else next((q for q in runs if q is not base and q is not r and own_gcpo(q)
                                            and _same_params(q, r)), None)  # fmt: skip
-        if mega is None:
+        if mega is None:  # a GCPO run on the same params but its budget: the budgets both evaluated
+            longer = next((q for q in runs if q is not base and q is not r and own_gcpo(q)
+                           and _same_but_budget(q, r)), None)  # fmt: skip
+            if longer is None:
+                continue
+            mine = {pt.steps: pt for pt in _points(r, "gcpo_no_curriculum")}
+            theirs = {pt.steps: pt for pt in _points(longer, "gcpo")}
+            common = sorted(set(mine) & set(theirs))
+            if not common:
+                continue
+            used.extend(x for x in (r, longer) if x not in used)
+            for steps in common:
+                at = f"at {_steps_label(steps)} steps"
+                u, g = mine[steps], theirs[steps]
+                u_mean, g_mean = (mean_std([100.0 * v for v in pt.success])[0] for pt in (u, g))
+                lines.append(point_row(f"uniform (GCPO w/o curriculum); {_changed(r, BUDGET_KEYS)}, {at}", r, u, "–"))
+                lines.append(point_row(f"{_arm_label(longer)}; {_changed(longer, BUDGET_KEYS)}, {at}", longer, g,
+                                       _against(_budget_ci(g), g_mean, _budget_ci(u), u_mean)))
             continue
         used.extend(x for x in (r, mega) if x not in used)
-        changed = ", ".join(f"{k} {v}" for k, v in sorted(r.changed.items()) if not _free(k)) or "no change"
+        changed = _changed(r)
         stat = seed_stat(mega, "gcpo")
         lines.append(row(f"uniform (GCPO w/o curriculum); {changed}", r, "gcpo_no_curriculum", "–"))
         lines.append(row(f"{_arm_label(mega)}; {changed}", mega, "gcpo",
@@ -708,10 +735,41 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
     return [*head, *lines, "", _used(used)]
 
 
-def _same_params(a: Run, b: Run) -> bool:
-    """Whether two runs ran with the same params but for :data:`FREE_KEYS`."""
-    return all(_free(k) or (k in a.params and k in b.params and _same(a.params[k], b.params[k]))
+def _same_params(a: Run, b: Run, but: Sequence[str] = ()) -> bool:
+    """Whether two runs ran with the same params but for :data:`FREE_KEYS` (and ``but``)."""
+    return all(_free(k) or k in but or (k in a.params and k in b.params and _same(a.params[k], b.params[k]))
                for k in set(a.params) | set(b.params))  # fmt: skip
+
+
+BUDGET_KEYS = ("train_gcpo.ppo.total_steps", "train_gcpo.checkpoints")
+"""the keys of a training's budget: a run and a longer one that kept a checkpoint at its budget
+trained the same policy up to there"""
+
+
+def _same_but_budget(a: Run, b: Run) -> bool:
+    return _same_params(a, b, but=BUDGET_KEYS)
+
+
+def _changed(run: Run, but: Sequence[str] = ()) -> str:
+    """What ``run`` changed (but :data:`FREE_KEYS` and ``but``), as ``key value, ...``."""
+    return ", ".join(f"{k} {v}" for k, v in sorted(run.changed.items()) if not _free(k) and k not in but) or "no change"
+
+
+def _points(run: Run, method: str) -> list["BudgetPoint"]:
+    """``run``'s evaluations of ``method`` per budget: its checkpoints and final policy
+    (:func:`budget_curve`), or only the final policy where it kept no checkpoints."""
+    curve = budget_curve(run, method)
+    total = run.params.get("train_gcpo.ppo.total_steps")
+    if curve or not isinstance(total, int):
+        return curve
+    m = run.metrics.get(f"metrics/evaluate/{method}.json")
+    rows = [r for r in (m.get("per_seed") or {}).values() if isinstance(r, Mapping)] if isinstance(m, Mapping) else []
+    if not rows:
+        return []
+    return [BudgetPoint(
+        steps=total, success=[float(r.get("success_rate_nmr", float("nan"))) for r in rows],
+        n_goals=[int(r["n_goals"]) if isinstance(r.get("n_goals"), (int, float)) else None for r in rows],
+        length=[float(r["mean_length"]) if isinstance(r.get("mean_length"), (int, float)) else None for r in rows])]
 
 
 BUDGET_TARGETS: tuple[tuple[int, float], ...] = ((4_000_000, 85.0), (10_000_000, 95.0))
