@@ -13,6 +13,7 @@ from gcpo.pipeline.ablations import (
     Run,
     ablation_sections,
     budget_curve,
+    budget_section,
     demonstrator_section,
     experiment_runs,
     fills,
@@ -322,6 +323,13 @@ def test_the_budget_curve_has_a_row_per_checkpoint_then_the_final_policy_and_che
     assert ("- `short`: ≥ 95 % on every seed by 10M steps: not measured (the run stopped at 4M; the weakest seed's "
             "best there: 87.0 %)") in text
     assert "`plain`" not in text.split("## Budget curve")[1].split("## Table 2")[0]
+    # GCPO w/o curriculum where a run kept its checkpoints: rows and checks of their own
+    uni = _budget_run("uni", 4_000_000, [0.96, 0.947], {1_600_000: [0.914, 0.912]})
+    uni.metrics["metrics/evaluate/gcpo_no_curriculum.json"] = uni.metrics.pop("metrics/evaluate/gcpo.json")
+    text2 = "\n".join(budget_section([plain, uni]))
+    assert [ln.split(" | ")[:2] for ln in text2.splitlines() if ln.startswith("| `uni`")] == [
+        ["| `uni` (w/o curriculum)", "1.6M"], ["| `uni` (w/o curriculum)", "4M"]]
+    assert "- `uni` (w/o curriculum): ≥ 85 % on every seed by 4M steps: yes (the weakest seed's best: 94.7 %)" in text2
 
     from gcpo.pipeline.report import budget_figure
 

@@ -829,39 +829,44 @@ def _steps_label(steps: int) -> str:
 
 def budget_section(runs: Sequence[Run]) -> list[str]:
     """GCPO's NMR success against its training budget, per run that kept checkpoints
-    (:func:`budget_curve`), with :data:`BUDGET_TARGETS` checked on every seed."""
+    (:func:`budget_curve`), with :data:`BUDGET_TARGETS` checked on every seed; GCPO w/o curriculum
+    too where a run evaluated its checkpoints (not a baseline's copy, :func:`_shared_uniform`)."""
     lines = ["| run | budget | GCPO NMR % | per seed | mean length of successes |", "|---|---|---|---|---|"]
     checks, used = [], []
-    for r in runs:
-        curve = budget_curve(r)
+    copied = _shared_uniform(runs)
+    for r, method in ((r, m) for r in runs for m in ("gcpo", "gcpo_no_curriculum")):
+        curve = budget_curve(r, method) if method == "gcpo" or r not in copied else []
         if not curve:
             continue
-        used.append(r)
+        if r not in used:
+            used.append(r)
+        name = f"`{r.name}`" + ("" if method == "gcpo" else " (w/o curriculum)")
         for pt in curve:
             mean, std = mean_std([100.0 * v for v in pt.success])
             per_seed = " / ".join(f"{100.0 * v:.1f}" for v in pt.success)
             length = mean_std(pt.length)[0]
-            lines.append(f"| `{r.name}` | {_steps_label(pt.steps)} | {mean:.2f} ± {std:.2f} {fmt_ci(_budget_ci(pt))} | "
+            lines.append(f"| {name} | {_steps_label(pt.steps)} | {mean:.2f} ± {std:.2f} {fmt_ci(_budget_ci(pt))} | "
                          f"{per_seed} | {length:.1f} |")
         last = max(pt.steps for pt in curve)  # where the run stopped
         for steps, target in BUDGET_TARGETS:
             reached = [pt for pt in curve if pt.steps <= steps]
             best = max((min(100.0 * v for v in pt.success) for pt in reached), default=None)
             if best is None:
-                checks.append(f"- `{r.name}`: ≥ {target:g} % on every seed by {_steps_label(steps)} steps: not measured "
+                checks.append(f"- {name}: ≥ {target:g} % on every seed by {_steps_label(steps)} steps: not measured "
                               f"(no budget ≤ {_steps_label(steps)})")
             elif best < target and last < steps:  # below the target where it stopped, short of the budget
-                checks.append(f"- `{r.name}`: ≥ {target:g} % on every seed by {_steps_label(steps)} steps: not measured "
+                checks.append(f"- {name}: ≥ {target:g} % on every seed by {_steps_label(steps)} steps: not measured "
                               f"(the run stopped at {_steps_label(last)}; the weakest seed's best there: {best:.1f} %)")
             else:
-                checks.append(f"- `{r.name}`: ≥ {target:g} % on every seed by {_steps_label(steps)} steps: "
+                checks.append(f"- {name}: ≥ {target:g} % on every seed by {_steps_label(steps)} steps: "
                               f"{'yes' if best >= target else 'no'} (the weakest seed's best: {best:.1f} %)")
     return [
         "## Budget curve",
         "",
         "GCPO's NMR success % on the evaluation goals against its training budget, from runs that kept "
         "checkpoints (`train_gcpo.checkpoints`; the policy kept at S steps is the policy a run with "
-        "`train_gcpo.ppo.total_steps = S` ends with): mean ± std over seeds [95 % interval], then per seed.",
+        "`train_gcpo.ppo.total_steps = S` ends with): mean ± std over seeds [95 % interval], then per seed; "
+        "GCPO w/o curriculum (uniform behavioural goals) where a run kept its checkpoints too.",
         "",
         *(lines if used else [*lines, "| – | – | not run | – | – |"]),
         "",
