@@ -692,9 +692,8 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
     copied = _shared_uniform(runs)
 
     def point_row(label: str, run: Run, pt: BudgetPoint, verdict: str) -> str:
-        mean, std = mean_std([100.0 * v for v in pt.success])
-        per_seed = " / ".join(f"{100.0 * v:.1f}" for v in pt.success)
-        return f"| {label} | `{run.name}` | {mean:.2f} ± {std:.2f} {fmt_ci(_budget_ci(pt))} | {per_seed} | {verdict} |"
+        _, cell, per_seed = _point_cells(pt)
+        return f"| {label} | `{run.name}` | {cell} | {per_seed} | {verdict} |"
 
     def own_gcpo(r: Run) -> bool:
         return seed_stat(r, "gcpo") is not None and not _baseline_copy(r, base, "gcpo", lambda k: True)
@@ -721,7 +720,7 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
             for steps in common:
                 at = f"at {_steps_label(steps)} steps"
                 u, g = mine[steps], theirs[steps]
-                u_mean, g_mean = (mean_std([100.0 * v for v in pt.success])[0] for pt in (u, g))
+                u_mean, g_mean = _point_cells(u)[0], _point_cells(g)[0]
                 lines.append(point_row(f"uniform (GCPO w/o curriculum); {_changed(r, BUDGET_KEYS)}, {at}", r, u, "–"))
                 lines.append(point_row(f"{_arm_label(longer)}; {_changed(longer, BUDGET_KEYS)}, {at}", longer, g,
                                        _against(_budget_ci(g), g_mean, _budget_ci(u), u_mean)))
@@ -764,12 +763,7 @@ def _points(run: Run, method: str) -> list["BudgetPoint"]:
         return curve
     m = run.metrics.get(f"metrics/evaluate/{method}.json")
     rows = [r for r in (m.get("per_seed") or {}).values() if isinstance(r, Mapping)] if isinstance(m, Mapping) else []
-    if not rows:
-        return []
-    return [BudgetPoint(
-        steps=total, success=[float(r.get("success_rate_nmr", float("nan"))) for r in rows],
-        n_goals=[int(r["n_goals"]) if isinstance(r.get("n_goals"), (int, float)) else None for r in rows],
-        length=[float(r["mean_length"]) if isinstance(r.get("mean_length"), (int, float)) else None for r in rows])]
+    return [_budget_point(total, rows, rows)] if rows else []
 
 
 BUDGET_TARGETS: tuple[tuple[int, float], ...] = ((4_000_000, 85.0), (10_000_000, 95.0))
@@ -802,18 +796,27 @@ def budget_curve(run: Run, method: str = "gcpo") -> list[BudgetPoint]:
         return []
     keys = sorted((k for k in budgets[0] if str(k).isdigit()), key=int)
 
-    def point(steps: int, rows: Sequence[Mapping[str, Any]]) -> BudgetPoint:
-        return BudgetPoint(
-            steps=steps, success=[float(r.get("success_rate_nmr", float("nan"))) for r in rows],
-            n_goals=[int(r["n_goals"]) if isinstance(r.get("n_goals"), (int, float)) else None for r in seeds],
-            length=[float(r["mean_length"]) if isinstance(r.get("mean_length"), (int, float)) else None for r in rows],
-        )
-
-    curve = [point(int(k), [b.get(k, {}) for b in budgets]) for k in keys]
+    curve = [_budget_point(int(k), [b.get(k, {}) for b in budgets], seeds) for k in keys]
     total = run.params.get("train_gcpo.ppo.total_steps")
     if isinstance(total, int):
-        curve.append(point(total, seeds))
+        curve.append(_budget_point(total, seeds, seeds))
     return curve
+
+
+def _budget_point(steps: int, rows: Sequence[Mapping[str, Any]], seeds: Sequence[Mapping[str, Any]]) -> BudgetPoint:
+    """The point at ``steps`` from each seed's evaluation there (``rows``); the goal counts come
+    from the seeds' own metrics (``seeds``), which a checkpoint's entry does not repeat."""
+    return BudgetPoint(
+        steps=steps, success=[float(r.get("success_rate_nmr", float("nan"))) for r in rows],
+        n_goals=[int(r["n_goals"]) if isinstance(r.get("n_goals"), (int, float)) else None for r in seeds],
+        length=[float(r["mean_length"]) if isinstance(r.get("mean_length"), (int, float)) else None for r in rows],
+    )
+
+
+def _point_cells(pt: BudgetPoint) -> tuple[float, str, str]:
+    """A point's mean NMR success %, its ``mean ± std [lo, hi]`` cell and its per-seed cell."""
+    mean, std = mean_std([100.0 * v for v in pt.success])
+    return mean, f"{mean:.2f} ± {std:.2f} {fmt_ci(_budget_ci(pt))}", " / ".join(f"{100.0 * v:.1f}" for v in pt.success)
 
 
 def _budget_ci(pt: BudgetPoint) -> tuple[float, float] | None:
@@ -842,11 +845,8 @@ def budget_section(runs: Sequence[Run]) -> list[str]:
             used.append(r)
         name = f"`{r.name}`" + ("" if method == "gcpo" else " (w/o curriculum)")
         for pt in curve:
-            mean, std = mean_std([100.0 * v for v in pt.success])
-            per_seed = " / ".join(f"{100.0 * v:.1f}" for v in pt.success)
-            length = mean_std(pt.length)[0]
-            lines.append(f"| {name} | {_steps_label(pt.steps)} | {mean:.2f} ± {std:.2f} {fmt_ci(_budget_ci(pt))} | "
-                         f"{per_seed} | {length:.1f} |")
+            _, cell, per_seed = _point_cells(pt)
+            lines.append(f"| {name} | {_steps_label(pt.steps)} | {cell} | {per_seed} | {mean_std(pt.length)[0]:.1f} |")
         last = max(pt.steps for pt in curve)  # where the run stopped
         for steps, target in BUDGET_TARGETS:
             reached = [pt for pt in curve if pt.steps <= steps]
