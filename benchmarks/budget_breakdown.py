@@ -5,7 +5,8 @@
 
 For each budget (each ``checkpoints/step_<S>.pt``, then ``final_policy.pt`` at ``--final-steps``)
 and seed folder, flies every goal once (the evaluation's env and rules: ``env`` of
-``--params``) and prints JSON (also written to ``benchmarks/results/budget_breakdown.json``):
+``--params``) and prints JSON (also written to ``benchmarks/results/budget_breakdown.json``, or
+``NAME.json`` with ``--record-name NAME``):
 NMR and MR success, the termination reasons of the NMR episodes, the success per band of each
 goal coordinate (|mu|, |chi| and v in thirds of their range), the mean final distance of the
 failures, and the share of failures that met the goal once but did not hold it for N_r steps
@@ -59,8 +60,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--goal-seed", type=int, default=777)
     p.add_argument("--final-steps", type=int, default=None, help="the run's total_steps (the final policy's label)")
     p.add_argument("--n-envs", type=int, default=16)
+    record.add_record_name(p, "budget_breakdown")
     record.add_arguments(p)
     a = p.parse_args(argv)
+    record.check_record_name(p, a.record_name, "budget_breakdown")
     if a.n_goals < 1:
         p.error(f"--n-goals = {a.n_goals} must be >= 1")
     seed_dirs = sorted(d for d in a.models.glob("seed_*") if d.is_dir())
@@ -88,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
             fig = breakdown(res, space)
             out["budgets"].setdefault(label, {})[d.name] = fig
             print(f"{d.name} {label}: NMR {fig['success_rate_nmr']:.3f} reasons {fig['reasons']}", file=sys.stderr, flush=True)
-    record.save("budget_breakdown", out, a)
+    record.save(a.record_name, out, a)
     return 0
 
 

@@ -131,3 +131,11 @@ def test_the_budget_breakdown_benchmark_reads_every_checkpoint_and_the_final_pol
     fig = budgets[str(ROLLOUT)]["seed_0"]
     assert sum(fig["reasons"].values()) == 6 and 0.0 <= fig["success_rate_nmr"] <= fig["success_rate_mr"] <= 1.0
     assert len(fig["success_by_abs_mu"]) == 3
+    # a record beside the kept one (another run's breakdown), and a name that is not one
+    p = subprocess.run([*cmd, "--record-name", "budget_breakdown_other"], cwd=PROJECT, capture_output=True, text=True,
+                       timeout=600)  # fmt: skip
+    assert p.returncode == 0, p.stderr[-2000:]
+    other = json.loads((tmp_path / "results" / "budget_breakdown_other.json").read_text())["result"]["budgets"]
+    assert other == budgets
+    p = subprocess.run([*cmd, "--record-name", "other"], cwd=PROJECT, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 2 and "--record-name 'other': a name starting with 'budget_breakdown'" in p.stderr
