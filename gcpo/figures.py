@@ -297,22 +297,24 @@ def plot_goal_success(path: str | Path, goals: np.ndarray, success: np.ndarray, 
     return _save(fig, path)
 
 
-def plot_budget_curve(curves: Sequence[tuple[str, Sequence[int], Sequence[Sequence[float]]]], path: Path) -> None:
+def plot_budget_curve(curves: Sequence[tuple[str, Sequence[int], Sequence[Sequence[float]]]], path: Path, *,
+                      dashed: Sequence[bool] | None = None) -> None:  # fmt: skip
     """NMR success against the training budget (log steps): per curve ``(label, steps, success)``,
     ``success[j][i]`` seed i's rate (a fraction) at ``steps[j]``, the seeds' mean as a line with
-    markers and each seed as a thin line of the same colour."""
+    markers and each seed as a thin line of the same colour; ``dashed[k]``: curve k's lines dashed."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for label, steps, success in curves:
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for k, (label, steps, success) in enumerate(curves):
         rates = 100.0 * np.asarray(success, dtype=float)
-        (line,) = ax.plot(steps, rates.mean(axis=1), marker="o", label=label)
+        style = "--" if dashed is not None and dashed[k] else "-"
+        (line,) = ax.plot(steps, rates.mean(axis=1), marker="o", ls=style, label=label)
         for i in range(rates.shape[1]):
-            ax.plot(steps, rates[:, i], color=line.get_color(), alpha=0.35, lw=0.8)
+            ax.plot(steps, rates[:, i], color=line.get_color(), ls=style, alpha=0.35, lw=0.8)
     ax.set_xscale("log")
     ax.set_xlabel("PPO steps per seed")
     ax.set_ylabel("NMR success % (evaluation goals)")
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title("GCPO: success against the training budget (thin: each seed)")
+    ax.set_title("GCPO against the training budget (dashed: w/o curriculum; thin: each seed)")
     _save_tight(fig, path)

@@ -338,6 +338,15 @@ def test_the_budget_curve_has_a_row_per_checkpoint_then_the_final_policy_and_che
     lines = (tmp_path / "budget_curve.csv").read_text().splitlines()
     assert lines[0] == "run,seed,steps,success_rate_nmr" and len(lines) == 1 + 3 * 2
     assert budget_figure([], tmp_path) is None and not (tmp_path / "budget_curve.png").exists()
+    # the figure takes the section's curves: GCPO's, then GCPO w/o curriculum's where a run kept them
+    from gcpo.pipeline.ablations import budget_curves, budget_label
+
+    curves = [(budget_label(r, m), c) for r, m, c in budget_curves([plain, long, uni])]
+    assert [name for name, _ in curves] == ["long", "uni (w/o curriculum)"]
+    assert "w/o curriculum (dashed)" in budget_figure(curves, tmp_path)
+    rows = [ln.split(",") for ln in (tmp_path / "budget_curve.csv").read_text().splitlines()[1:]]
+    assert [r[0] for r in rows] == ["long"] * 6 + ["uni (w/o curriculum)"] * 4
+    assert rows[-1] == ["uni (w/o curriculum)", "1", "4000000", "0.947"]
 
 
 def test_the_curriculum_arms_are_ranked_against_uniform_goals_only_when_the_intervals_separate():

@@ -830,20 +830,38 @@ def _steps_label(steps: int) -> str:
     return f"{steps / 1e6:g}M"
 
 
-def budget_section(runs: Sequence[Run]) -> list[str]:
-    """GCPO's NMR success against its training budget, per run that kept checkpoints
-    (:func:`budget_curve`), with :data:`BUDGET_TARGETS` checked on every seed; GCPO w/o curriculum
-    too where a run evaluated its checkpoints (not a baseline's copy, :func:`_shared_uniform`)."""
-    lines = ["| run | budget | GCPO NMR % | per seed | mean length of successes |", "|---|---|---|---|---|"]
-    checks, used = [], []
+def budget_curves(runs: Sequence[Run]) -> list[tuple[Run, str, list[BudgetPoint]]]:
+    """Every ``(run, method, curve)`` of the budget curve, in ``runs``' order: GCPO's per run
+    (:func:`budget_curve`), then GCPO w/o curriculum's where the run evaluated that arm itself (not
+    a baseline's copy, :func:`_shared_uniform`); a run without a curve is left out."""
     copied = _shared_uniform(runs)
+    out = []
     for r, method in ((r, m) for r in runs for m in ("gcpo", "gcpo_no_curriculum")):
         curve = budget_curve(r, method) if method == "gcpo" or r not in copied else []
-        if not curve:
-            continue
+        if curve:
+            out.append((r, method, curve))
+    return out
+
+
+UNIFORM_SUFFIX = " (w/o curriculum)"
+"""what a budget curve's name adds for GCPO w/o curriculum (:func:`budget_label`)"""
+
+
+def budget_label(run: Run, method: str) -> str:
+    """A budget curve's name: the run's, with :data:`UNIFORM_SUFFIX` for the uniform arm."""
+    return run.name + ("" if method == "gcpo" else UNIFORM_SUFFIX)
+
+
+def budget_section(runs: Sequence[Run]) -> list[str]:
+    """GCPO's NMR success against its training budget, per run that kept checkpoints
+    (:func:`budget_curves`: GCPO w/o curriculum too where a run evaluated its checkpoints), with
+    :data:`BUDGET_TARGETS` checked on every seed."""
+    lines = ["| run | budget | GCPO NMR % | per seed | mean length of successes |", "|---|---|---|---|---|"]
+    checks, used = [], []
+    for r, method, curve in budget_curves(runs):
         if r not in used:
             used.append(r)
-        name = f"`{r.name}`" + ("" if method == "gcpo" else " (w/o curriculum)")
+        name = f"`{r.name}`" + budget_label(r, method)[len(r.name):]
         for pt in curve:
             _, cell, per_seed = _point_cells(pt)
             lines.append(f"| {name} | {_steps_label(pt.steps)} | {cell} | {per_seed} | {mean_std(pt.length)[0]:.1f} |")

@@ -14,7 +14,7 @@ from typing import Any, Iterable, Mapping, Sequence
 from gcpo.config import EnvParams
 from gcpo.files import InputError, atomic_write, read_json
 from gcpo.pipeline.ablations import (
-    BudgetPoint, Run, ablation_sections, budget_curve, fmt_ci, intervals_overlap, mean_std,
+    BudgetPoint, Run, UNIFORM_SUFFIX, ablation_sections, budget_curves, budget_label, fmt_ci, intervals_overlap, mean_std,
 )
 from gcpo.pipeline.common import DEMONSTRATOR, EVAL_METHODS
 from gcpo.quality import success_interval
@@ -160,9 +160,10 @@ BUDGET_FIGURE = "budget_curve"
 
 
 def budget_figure(curves: Sequence[tuple[str, Sequence[BudgetPoint]]], figdir: Path) -> str | None:
-    """GCPO's NMR success against the training budget, a line per run (its seeds' mean, each seed
-    thin), as ``figdir/budget_curve.png`` with its rows in ``budget_curve.csv``; its Markdown link,
-    or None (and both files removed) when no run kept checkpoints."""
+    """GCPO's NMR success against the training budget, a line per ``(label, curve)`` (its seeds'
+    mean, each seed thin; GCPO w/o curriculum's, labelled so by :func:`budget_label`, dashed), as
+    ``figdir/budget_curve.png`` with its rows in ``budget_curve.csv``; its Markdown link, or None
+    (and both files removed) when no run kept checkpoints."""
     from gcpo.figures import plot_budget_curve
     from gcpo.files import write_csv
 
@@ -174,8 +175,10 @@ def budget_figure(curves: Sequence[tuple[str, Sequence[BudgetPoint]]], figdir: P
     rows = [{"run": name, "seed": i, "steps": pt.steps, "success_rate_nmr": v}
             for name, curve in curves for pt in curve for i, v in enumerate(pt.success)]  # fmt: skip
     write_csv(csv, rows, ["run", "seed", "steps", "success_rate_nmr"])
-    plot_budget_curve([(name, [pt.steps for pt in c], [pt.success for pt in c]) for name, c in curves], png)
-    caption = "GCPO: NMR success against the training budget (runs that kept checkpoints)"
+    plot_budget_curve([(name, [pt.steps for pt in c], [pt.success for pt in c]) for name, c in curves], png,
+                      dashed=[name.endswith(UNIFORM_SUFFIX) for name, _ in curves])  # fmt: skip
+    caption = ("GCPO (solid) and GCPO w/o curriculum (dashed): NMR success against the training budget "
+               "(runs that kept checkpoints)")
     return f"![{caption}](figures/{png.name})\n\n*{caption}*\n"
 
 
@@ -220,7 +223,7 @@ def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds:
             links.append(f"![{caption}](figures/{dst.name})\n\n*{caption}*\n")
         else:
             dst.unlink(missing_ok=True)
-    budget = budget_figure([(r.name, c) for r in runs if (c := budget_curve(r))], figdir)
+    budget = budget_figure([(budget_label(r, m), c) for r, m, c in budget_curves(runs)], figdir)
     if budget is not None:
         links.append(budget)
     n_goals = rows[0]["n_goals"] if rows else 0
