@@ -341,9 +341,10 @@ def test_the_budget_curve_has_a_row_per_checkpoint_then_the_final_policy_and_che
     # the figure takes the section's curves: GCPO's, then GCPO w/o curriculum's where a run kept them
     from gcpo.pipeline.ablations import budget_curves, budget_label
 
-    curves = [(budget_label(r, m), c) for r, m, c in budget_curves([plain, long, uni])]
+    found = budget_curves([plain, long, uni])
+    curves = [(budget_label(r.name, m), c) for r, m, c in found]
     assert [name for name, _ in curves] == ["long", "uni (w/o curriculum)"]
-    assert "w/o curriculum (dashed)" in budget_figure(curves, tmp_path)
+    assert "w/o curriculum (dashed)" in budget_figure(curves, tmp_path, dashed=[m != "gcpo" for _, m, _ in found])
     rows = [ln.split(",") for ln in (tmp_path / "budget_curve.csv").read_text().splitlines()[1:]]
     assert [r[0] for r in rows] == ["long"] * 6 + ["uni (w/o curriculum)"] * 4
     assert rows[-1] == ["uni (w/o curriculum)", "1", "4000000", "0.947"]

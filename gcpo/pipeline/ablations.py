@@ -843,13 +843,9 @@ def budget_curves(runs: Sequence[Run]) -> list[tuple[Run, str, list[BudgetPoint]
     return out
 
 
-UNIFORM_SUFFIX = " (w/o curriculum)"
-"""what a budget curve's name adds for GCPO w/o curriculum (:func:`budget_label`)"""
-
-
-def budget_label(run: Run, method: str) -> str:
-    """A budget curve's name: the run's, with :data:`UNIFORM_SUFFIX` for the uniform arm."""
-    return run.name + ("" if method == "gcpo" else UNIFORM_SUFFIX)
+def budget_label(name: str, method: str) -> str:
+    """A budget curve's name: its run's ``name``, with " (w/o curriculum)" for the uniform arm."""
+    return name + ("" if method == "gcpo" else " (w/o curriculum)")
 
 
 def budget_section(runs: Sequence[Run]) -> list[str]:
@@ -861,7 +857,7 @@ def budget_section(runs: Sequence[Run]) -> list[str]:
     for r, method, curve in budget_curves(runs):
         if r not in used:
             used.append(r)
-        name = f"`{r.name}`" + budget_label(r, method)[len(r.name):]
+        name = budget_label(f"`{r.name}`", method)
         for pt in curve:
             _, cell, per_seed = _point_cells(pt)
             lines.append(f"| {name} | {_steps_label(pt.steps)} | {cell} | {per_seed} | {mean_std(pt.length)[0]:.1f} |")

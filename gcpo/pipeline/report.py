@@ -14,7 +14,7 @@ from typing import Any, Iterable, Mapping, Sequence
 from gcpo.config import EnvParams
 from gcpo.files import InputError, atomic_write, read_json
 from gcpo.pipeline.ablations import (
-    BudgetPoint, Run, UNIFORM_SUFFIX, ablation_sections, budget_curves, budget_label, fmt_ci, intervals_overlap, mean_std,
+    BudgetPoint, Run, ablation_sections, budget_curves, budget_label, fmt_ci, intervals_overlap, mean_std,
 )
 from gcpo.pipeline.common import DEMONSTRATOR, EVAL_METHODS
 from gcpo.quality import success_interval
@@ -159,9 +159,10 @@ BUDGET_FIGURE = "budget_curve"
 """the report's own figure (``.png``) and its plot data (``.csv``, for ``dvc plots``) in ``figures/``"""
 
 
-def budget_figure(curves: Sequence[tuple[str, Sequence[BudgetPoint]]], figdir: Path) -> str | None:
+def budget_figure(curves: Sequence[tuple[str, Sequence[BudgetPoint]]], figdir: Path, *,
+                  dashed: Sequence[bool] | None = None) -> str | None:  # fmt: skip
     """GCPO's NMR success against the training budget, a line per ``(label, curve)`` (its seeds'
-    mean, each seed thin; GCPO w/o curriculum's, labelled so by :func:`budget_label`, dashed), as
+    mean, each seed thin; ``dashed[k]``: curve k is GCPO w/o curriculum's, drawn dashed), as
     ``figdir/budget_curve.png`` with its rows in ``budget_curve.csv``; its Markdown link, or None
     (and both files removed) when no run kept checkpoints."""
     from gcpo.figures import plot_budget_curve
@@ -176,7 +177,7 @@ def budget_figure(curves: Sequence[tuple[str, Sequence[BudgetPoint]]], figdir: P
             for name, curve in curves for pt in curve for i, v in enumerate(pt.success)]  # fmt: skip
     write_csv(csv, rows, ["run", "seed", "steps", "success_rate_nmr"])
     plot_budget_curve([(name, [pt.steps for pt in c], [pt.success for pt in c]) for name, c in curves], png,
-                      dashed=[name.endswith(UNIFORM_SUFFIX) for name, _ in curves])  # fmt: skip
+                      dashed=dashed)
     caption = ("GCPO (solid) and GCPO w/o curriculum (dashed): NMR success against the training budget "
                "(runs that kept checkpoints)")
     return f"![{caption}](figures/{png.name})\n\n*{caption}*\n"
@@ -223,7 +224,9 @@ def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds:
             links.append(f"![{caption}](figures/{dst.name})\n\n*{caption}*\n")
         else:
             dst.unlink(missing_ok=True)
-    budget = budget_figure([(budget_label(r, m), c) for r, m, c in budget_curves(runs)], figdir)
+    found = budget_curves(runs)
+    budget = budget_figure([(budget_label(r.name, m), c) for r, m, c in found], figdir,
+                           dashed=[m != "gcpo" for _, m, _ in found])  # fmt: skip
     if budget is not None:
         links.append(budget)
     n_goals = rows[0]["n_goals"] if rows else 0
