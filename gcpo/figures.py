@@ -301,20 +301,24 @@ def plot_budget_curve(curves: Sequence[tuple[str, Sequence[int], Sequence[Sequen
                       dashed: Sequence[bool] | None = None) -> None:  # fmt: skip
     """NMR success against the training budget (log steps): per curve ``(label, steps, success)``,
     ``success[j][i]`` seed i's rate (a fraction) at ``steps[j]``, the seeds' mean as a line with
-    markers and each seed as a thin line of the same colour; ``dashed[k]``: curve k's lines dashed."""
+    markers and each seed as a thin line of the same colour; ``dashed[k]``: curve k's lines dashed.
+    Each curve has its own colour (matplotlib's 20-colour ``tab20`` cycle, so up to 20 runs never
+    share one) and the legend sits beside the axes, clear of the curves."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(10, 4.8))
+    colours = plt.get_cmap("tab20").colors
     for k, (label, steps, success) in enumerate(curves):
         rates = 100.0 * np.asarray(success, dtype=float)
         style = "--" if dashed is not None and dashed[k] else "-"
-        (line,) = ax.plot(steps, rates.mean(axis=1), marker="o", ls=style, label=label)
+        colour = colours[k % len(colours)]
+        ax.plot(steps, rates.mean(axis=1), marker="o", ls=style, color=colour, label=label)
         for i in range(rates.shape[1]):
-            ax.plot(steps, rates[:, i], color=line.get_color(), ls=style, alpha=0.35, lw=0.8)
+            ax.plot(steps, rates[:, i], color=colour, ls=style, alpha=0.35, lw=0.8)
     ax.set_xscale("log")
     ax.set_xlabel("PPO steps per seed")
     ax.set_ylabel("NMR success % (evaluation goals)")
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     ax.set_title("GCPO against the training budget (dashed: w/o curriculum; thin: each seed)")
     _save_tight(fig, path)

@@ -414,3 +414,24 @@ def test_the_curriculum_arms_are_ranked_against_uniform_goals_only_when_the_inte
     # without this run's uniform arm there is nothing to rank against
     alone = curriculum_section([_run("x", {}, {"metrics/evaluate/gcpo.json": _evals([0.5], [150.0])})])
     assert "| – | – | not run | – | – |" in alone and alone[-1] == "Runs: none yet."
+
+
+def test_the_budget_figure_gives_every_run_its_own_colour_and_keeps_the_legend_off_the_curves(tmp_path, monkeypatch):
+    import matplotlib.colors as mcolors
+
+    from gcpo import figures
+
+    shown = {}
+    monkeypatch.setattr(figures, "_save_tight", lambda fig, path: shown.update(fig=fig))
+    curves = [(f"run-{k}", [1_600_000, 4_000_000], [[0.5, 0.6], [0.7, 0.8]]) for k in range(13)]
+    figures.plot_budget_curve(curves, tmp_path / "budget_curve.png", dashed=[k % 2 == 1 for k in range(13)])
+    ax = shown["fig"].axes[0]
+    means = [ln for ln in ax.get_lines() if ln.get_label().startswith("run-")]
+    assert [ln.get_label() for ln in means] == [c[0] for c in curves]
+    colours = [mcolors.to_hex(ln.get_color()) for ln in means]
+    assert len(set(colours)) == 13, colours  # 13 runs (the committed report's count), 13 colours
+    for k, mean in enumerate(means):  # each seed's thin line in its run's colour and style
+        seeds = [ln for ln in ax.get_lines() if ln.get_label().startswith("_") and mcolors.to_hex(ln.get_color()) == colours[k]]
+        assert len(seeds) == 2 and {ln.get_linestyle() for ln in seeds} == {mean.get_linestyle()} == {"--" if k % 2 else "-"}
+    legend = ax.get_legend()
+    assert legend is not None and legend.get_bbox_to_anchor().x0 > ax.get_window_extent().x1 - 1  # beside the axes
