@@ -33,7 +33,8 @@ SECTIONS = [
 ]
 
 
-@pytest.mark.parametrize("path", ["params.yaml", "profiles/paper.yaml", "profiles/long.yaml", "profiles/energy.yaml"])
+@pytest.mark.parametrize("path", ["params.yaml", "profiles/paper.yaml", "profiles/long.yaml", "profiles/energy.yaml",
+                                  "profiles/long-ep2.yaml"])
 @pytest.mark.parametrize("cls, name", SECTIONS)
 def test_shipped_params_validate(cls, name, path):
     obj = load_section(cls, name, path)
@@ -69,6 +70,15 @@ def test_energy_profile_is_the_long_one_from_the_energy_pids_demonstrations():
     changed = {k: energy[k] for k in energy if energy[k] != long.get(k)}
     assert changed == {"collect_demos.demonstrator": "energy", "refine_demos.iterations": 0, "pretrain_bc.demos": 0}
     assert set(energy) == set(long)
+
+
+def test_long_ep2_profile_is_the_long_one_with_two_ppo_passes_per_rollout():
+    from gcpo.experiments import flatten_params
+
+    long, ep2 = (flatten_params(read_params(p)) for p in ("profiles/long.yaml", "profiles/long-ep2.yaml"))
+    changed = {k: ep2[k] for k in ep2 if ep2[k] != long.get(k)}
+    assert changed == {"train_gcpo.ppo.n_epochs": 2}
+    assert set(ep2) == set(long)
 
 
 def test_shipped_params_have_no_extra_sections():
