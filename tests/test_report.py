@@ -307,7 +307,7 @@ def _budget_run(name: str, total: int, finals: list[float], points: dict[int, li
                 {"metrics/evaluate/gcpo.json": ev})
 
 
-def test_the_budget_curve_has_a_row_per_checkpoint_then_the_final_policy_and_checks_the_targets(tmp_path):
+def test_the_budget_curve_has_a_row_per_checkpoint_then_the_final_policy_and_checks_the_targets(tmp_path, monkeypatch):
     long = _budget_run("long", 10_000_000, [0.96, 0.95], {1_600_000: [0.5, 0.4], 4_000_000: [0.86, 0.84]})
     plain = _run("plain", {}, {"metrics/evaluate/gcpo.json": _evals([0.5, 0.5], [150.0, 150.0])})  # no checkpoints
     short = _budget_run("short", 4_000_000, [0.88, 0.87], {1_600_000: [0.85, 0.80]})  # stopped at 4M
@@ -333,18 +333,25 @@ def test_the_budget_curve_has_a_row_per_checkpoint_then_the_final_policy_and_che
 
     from gcpo.pipeline.report import budget_figure
 
-    link = budget_figure([("long", budget_curve(long))], tmp_path)
+    link = budget_figure([(long, "gcpo", budget_curve(long))], tmp_path)
     assert "figures/budget_curve.png" in link and (tmp_path / "budget_curve.png").stat().st_size > 0
     lines = (tmp_path / "budget_curve.csv").read_text().splitlines()
     assert lines[0] == "run,seed,steps,success_rate_nmr" and len(lines) == 1 + 3 * 2
     assert budget_figure([], tmp_path) is None and not (tmp_path / "budget_curve.png").exists()
     # the figure takes the section's curves: GCPO's, then GCPO w/o curriculum's where a run kept them
-    from gcpo.pipeline.ablations import budget_curves, budget_label
+    from gcpo.pipeline.ablations import budget_curves
 
-    found = budget_curves([plain, long, uni])
-    curves = [(budget_label(r.name, m), c) for r, m, c in found]
-    assert [name for name, _ in curves] == ["long", "uni (w/o curriculum)"]
-    assert "w/o curriculum (dashed)" in budget_figure(curves, tmp_path, dashed=[m != "gcpo" for _, m, _ in found])
+    from gcpo import figures
+
+    drawn, plot = [], figures.plot_budget_curve  # the real plot, its inputs recorded
+
+    def spy(curves, png, dashed=None):
+        drawn.append(([c[0] for c in curves], list(dashed)))
+        return plot(curves, png, dashed=dashed)
+
+    monkeypatch.setattr(figures, "plot_budget_curve", spy)
+    assert "w/o curriculum (dashed)" in budget_figure(budget_curves([plain, long, uni]), tmp_path)
+    assert drawn == [(["long", "uni (w/o curriculum)"], [False, True])]
     rows = [ln.split(",") for ln in (tmp_path / "budget_curve.csv").read_text().splitlines()[1:]]
     assert [r[0] for r in rows] == ["long"] * 6 + ["uni (w/o curriculum)"] * 4
     assert rows[-1] == ["uni (w/o curriculum)", "1", "4000000", "0.947"]

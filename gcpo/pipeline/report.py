@@ -159,25 +159,26 @@ BUDGET_FIGURE = "budget_curve"
 """the report's own figure (``.png``) and its plot data (``.csv``, for ``dvc plots``) in ``figures/``"""
 
 
-def budget_figure(curves: Sequence[tuple[str, Sequence[BudgetPoint]]], figdir: Path, *,
-                  dashed: Sequence[bool] | None = None) -> str | None:  # fmt: skip
-    """GCPO's NMR success against the training budget, a line per ``(label, curve)`` (its seeds'
-    mean, each seed thin; ``dashed[k]``: curve k is GCPO w/o curriculum's, drawn dashed), as
+def budget_figure(found: Sequence[tuple[Run, str, Sequence[BudgetPoint]]], figdir: Path) -> str | None:
+    """GCPO's NMR success against the training budget, a line per ``(run, method, curve)`` of
+    :func:`~gcpo.pipeline.ablations.budget_curves` (its seeds' mean, each seed thin; GCPO w/o
+    curriculum's drawn dashed), named by :func:`~gcpo.pipeline.ablations.budget_label`, as
     ``figdir/budget_curve.png`` with its rows in ``budget_curve.csv``; its Markdown link, or None
     (and both files removed) when no run kept checkpoints."""
     from gcpo.figures import plot_budget_curve
     from gcpo.files import write_csv
 
     png, csv = figdir / f"{BUDGET_FIGURE}.png", figdir / f"{BUDGET_FIGURE}.csv"
-    if not curves:
+    if not found:
         png.unlink(missing_ok=True)
         csv.unlink(missing_ok=True)
         return None
+    curves = [(budget_label(r.name, m), c) for r, m, c in found]
     rows = [{"run": name, "seed": i, "steps": pt.steps, "success_rate_nmr": v}
             for name, curve in curves for pt in curve for i, v in enumerate(pt.success)]  # fmt: skip
     write_csv(csv, rows, ["run", "seed", "steps", "success_rate_nmr"])
     plot_budget_curve([(name, [pt.steps for pt in c], [pt.success for pt in c]) for name, c in curves], png,
-                      dashed=dashed)
+                      dashed=[m != "gcpo" for _, m, _ in found])
     caption = ("GCPO (solid) and GCPO w/o curriculum (dashed): NMR success against the training budget "
                "(runs that kept checkpoints)")
     return f"![{caption}](figures/{png.name})\n\n*{caption}*\n"
@@ -224,9 +225,7 @@ def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds:
             links.append(f"![{caption}](figures/{dst.name})\n\n*{caption}*\n")
         else:
             dst.unlink(missing_ok=True)
-    found = budget_curves(runs)
-    budget = budget_figure([(budget_label(r.name, m), c) for r, m, c in found], figdir,
-                           dashed=[m != "gcpo" for _, m, _ in found])  # fmt: skip
+    budget = budget_figure(budget_curves(runs), figdir)
     if budget is not None:
         links.append(budget)
     n_goals = rows[0]["n_goals"] if rows else 0
