@@ -92,3 +92,42 @@ def test_out_fly_names_the_seed_folders_that_hold_no_policy(tmp_path):
 def test_out_fly_keeps_another_runs_record_under_its_own_name_only(tmp_path):
     p = _script("out_fly.py", "--models", str(tmp_path), "--record-name", "other", "--no-save")
     assert p.returncode == 2 and "--record-name 'other': a name starting with 'out_fly'" in p.stderr
+
+
+def test_pid_headroom_draws_seeded_gain_sets_within_the_spread():
+    import pid_headroom
+
+    from gcpo.demos.pid import EnergyGains
+
+    a, b = pid_headroom.gain_sets(8, 2.0, 3), pid_headroom.gain_sets(8, 2.0, 3)
+    assert a == b and a != pid_headroom.gain_sets(8, 2.0, 4)
+    base = EnergyGains()
+    factors = np.array([[s[g] / getattr(base, g) for g in pid_headroom.GAINS] for s in a])
+    assert factors.shape == (8, len(pid_headroom.GAINS)) and np.all((factors >= 0.5) & (factors <= 2.0))
+    assert len(np.unique(factors.round(6))) == factors.size  # every gain its own factor
+    assert all(v == getattr(base, g) for v, g in zip(pid_headroom.gain_sets(1, 1.0, 0)[0].values(), pid_headroom.GAINS))
+    with pytest.raises(ValueError, match="spread = 0.5"):
+        pid_headroom.gain_sets(2, 0.5, 0)
+
+
+def test_pid_headroom_takes_each_goals_shortest_success_and_compares_it_with_the_pids():
+    import pid_headroom
+
+    d_len, d_ok = np.array([100, 200, 400, 150]), np.array([True, True, False, True])
+    lens = np.array([[70, 250, 300, 400], [90, 150, 400, 140]])
+    oks = np.array([[True, True, True, False], [True, True, False, True]])
+    angles = [10.0, 60.0, 100.0, 170.0]
+    o = pid_headroom.headroom(d_len, d_ok, lens, oks, angles)
+    # per goal: min(70, 90, 100) = 70; min(250, 150, 200) = 150; goal 2 only by a set (300); min(140, 150) = 140
+    assert o["success_nmr"] == 1.0 and o["goals_reached_not_by_the_pid"] == 1 and o["goals_compared"] == 3
+    assert o["length_ratio_mean"] == pytest.approx((0.7 + 0.75 + 140 / 150) / 3, abs=1e-3)
+    assert o["share_ratio_at_most_0.8"] == pytest.approx(2 / 3, abs=1e-3)
+    assert o["mean_length_on_compared_goals"] == pytest.approx((70 + 150 + 140) / 3, abs=1e-3)
+    bins = {tuple(b["angle_deg"]): b for b in o["by_angle"]}
+    assert bins[(90.0, 135.0)]["goals"] == 0 and bins[(135.0, 180.0)]["mean_ratio"] == pytest.approx(0.933, abs=1e-3)
+    # one set alone: never clipped at the PID's length, compared where both reach the goal
+    one = pid_headroom.headroom(d_len, d_ok, lens[:1], oks[:1], angles, with_default=False)
+    assert one["goals_compared"] == 2 and one["length_ratio_mean"] == pytest.approx((0.7 + 1.25) / 2, abs=1e-3)
+    assert one["success_nmr"] == 0.75
+    # the best single set: the most successes first (set 0 and set 1 reach 3 each), then the shorter flights
+    assert pid_headroom.best_single(d_len, d_ok, lens, oks) == 1
