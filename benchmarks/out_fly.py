@@ -58,6 +58,33 @@ def goal_demand(goals, start) -> tuple[list[float], list[float]]:
     return angles, dv
 
 
+def vvc_env():
+    """``params.yaml``'s env section, which must be the F-16's (a one-line exit otherwise)."""
+    from gcpo.config import EnvParams, load_section
+
+    env = load_section(EnvParams, "env", record.REPO / "params.yaml")
+    if not env.is_vvc:
+        raise SystemExit(f"error: env.task {env.task!r}: this benchmark flies the F-16 (vvc)")
+    return env
+
+
+def seeded_goals(env, n_goals: int, goal_seed: int):
+    """``n_goals`` goals drawn as the ``evaluate`` stage draws its own, with seed ``goal_seed``, the
+    evaluate section with those two changed (its ``n_envs`` is the flights'), and the start
+    condition's ``(v, mu, chi)``."""
+    from gcpo.config import EvaluateParams, load_section
+    from gcpo.envs import VelocityVectorControlEnv
+    from gcpo.pipeline.evaluate import evaluation_goals
+
+    p = replace(load_section(EvaluateParams, "evaluate", record.REPO / "params.yaml"), n_goals=n_goals,
+                seed=goal_seed)  # fmt: skip
+    probe = VelocityVectorControlEnv(**env.env_kwargs())
+    obs, _ = probe.reset(seed=0)
+    start = [float(x) for x in obs["achieved_goal"]]  # (v, mu, chi) of the start condition
+    probe.close()
+    return evaluation_goals(p, env), p, start
+
+
 def _quantiles(xs: list[float], qs=(0.1, 0.25, 0.5, 0.75, 0.9)) -> dict[str, float]:
     s = sorted(xs)
     return {f"q{int(100 * q)}": round(s[min(len(s) - 1, int(q * len(s)))], 3) for q in qs} if s else {}
@@ -112,27 +139,17 @@ def main(argv: list[str] | None = None) -> int:
     record.check_record_name(ap, args.record_name, "out_fly")
     import torch
 
-    from gcpo.config import EnvParams, EvaluateParams, load_section
-    from gcpo.envs import VelocityVectorControlEnv
-    from gcpo.pipeline.evaluate import ACTOR_FILES, demonstrator_actor, evaluation_goals, load_actor
+    from gcpo.pipeline.evaluate import ACTOR_FILES, demonstrator_actor, load_actor
     from gcpo.rl import evaluate_policy_on_goals
 
     torch.set_num_threads(1)
-    env = load_section(EnvParams, "env", record.REPO / "params.yaml")
-    if not env.is_vvc:
-        raise SystemExit(f"error: env.task {env.task!r}: this benchmark flies the F-16 (vvc)")
+    env = vvc_env()
     seeds = [int(s) for s in args.seeds.split(",") if s]
     actor_file = ACTOR_FILES["gcpo"]
     missing = [str(args.models / f"seed_{s}") for s in seeds if not (args.models / f"seed_{s}" / actor_file).is_file()]
     if missing:
         raise SystemExit(f"error: --models {args.models}: no {actor_file} in {', '.join(missing)}")
-    p = replace(load_section(EvaluateParams, "evaluate", record.REPO / "params.yaml"), n_goals=args.goals,
-                seed=args.goal_seed)  # fmt: skip
-    goals = evaluation_goals(p, env)
-    probe = VelocityVectorControlEnv(**env.env_kwargs())
-    obs, _ = probe.reset(seed=0)
-    start = [float(x) for x in obs["achieved_goal"]]  # (v, mu, chi) of the start condition
-    probe.close()
+    goals, p, start = seeded_goals(env, args.goals, args.goal_seed)
     angles, dv = goal_demand(goals, start)
     kw = {"env_kwargs": env.env_kwargs(), "n_envs": p.n_envs}
     pid = evaluate_policy_on_goals(demonstrator_actor(args.demonstrator), goals, **kw)

@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from dataclasses import replace
 from functools import partial
 
 import numpy as np
@@ -129,23 +128,12 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(e))
     import torch
 
-    from gcpo.config import EnvParams, EvaluateParams, load_section
     from gcpo.demos.rollout import make_controller
-    from gcpo.envs import VelocityVectorControlEnv
-    from gcpo.pipeline.evaluate import evaluation_goals
     from gcpo.rl.evaluation import Controllers, GoalEvaluator
 
     torch.set_num_threads(1)
-    env = load_section(EnvParams, "env", record.REPO / "params.yaml")
-    if not env.is_vvc:
-        raise SystemExit(f"error: env.task {env.task!r}: this benchmark flies the F-16 (vvc)")
-    p = replace(load_section(EvaluateParams, "evaluate", record.REPO / "params.yaml"), n_goals=args.goals,
-                seed=args.goal_seed)  # fmt: skip
-    goals = evaluation_goals(p, env)
-    probe = VelocityVectorControlEnv(**env.env_kwargs())
-    obs, _ = probe.reset(seed=0)
-    start = [float(x) for x in obs["achieved_goal"]]
-    probe.close()
+    env = out_fly.vvc_env()
+    goals, p, start = out_fly.seeded_goals(env, args.goals, args.goal_seed)
     angles, _ = out_fly.goal_demand(goals, start)
     ev = GoalEvaluator(env_kwargs=env.env_kwargs(), n_envs=p.n_envs)
 
