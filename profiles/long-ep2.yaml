@@ -5,6 +5,8 @@
 # The GCPO chain alone, from the default run's cached stages (about 1 hour on 2 cores):
 #     dvc exp run -n d1-ep2-10m -S train_gcpo.ppo.n_epochs=2 -S train_gcpo.ppo.total_steps=10000000 \
 #         -S 'train_gcpo.checkpoints=[1600000,4000000]' evaluate@gcpo
+# and GCPO w/o curriculum at the same budget (the report's d1-uniform-ep2-10m) with the same line,
+# -n d1-uniform-ep2-10m and the target evaluate@gcpo_no_curriculum.
 # or every GCPO training at this budget:
 #     cp profiles/long-ep2.yaml params.yaml && dvc repro
 
