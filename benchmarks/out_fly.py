@@ -85,6 +85,14 @@ def seeded_goals(env, n_goals: int, goal_seed: int):
     return evaluation_goals(p, env), p, start
 
 
+def angle_bins(both, angles) -> list[tuple[float, float, list[int]]]:
+    """Per bin of :data:`ANGLE_BINS` (the last one closed): its edges and the positions ``j`` in
+    ``both`` (goal indices) of the goals whose turn ``angles[both[j]]`` lies in it."""
+    last = ANGLE_BINS[-1]
+    return [(lo, hi, [j for j, i in enumerate(both) if lo <= angles[i] < hi or (hi == last and angles[i] == hi)])
+            for lo, hi in zip(ANGLE_BINS, ANGLE_BINS[1:])]  # fmt: skip
+
+
 def _quantiles(xs: list[float], qs=(0.1, 0.25, 0.5, 0.75, 0.9)) -> dict[str, float]:
     s = sorted(xs)
     return {f"q{int(100 * q)}": round(s[min(len(s) - 1, int(q * len(s)))], 3) for q in qs} if s else {}
@@ -100,8 +108,7 @@ def compare(pid, pol, angles, dv) -> dict:
         return round(sum(xs) / len(xs), 3) if xs else None
 
     bins = []
-    for lo, hi in zip(ANGLE_BINS, ANGLE_BINS[1:]):
-        idx = [j for j, i in enumerate(both) if lo <= angles[i] < hi or (hi == ANGLE_BINS[-1] and angles[i] == hi)]
+    for lo, hi, idx in angle_bins(both, angles):
         bins.append({
             "angle_deg": [lo, hi], "goals_both_succeed": len(idx),
             "pid_mean_length": mean([float(pid.length_nmr[both[j]]) for j in idx]),

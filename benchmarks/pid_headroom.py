@@ -80,8 +80,7 @@ def headroom(default_len: np.ndarray, default_ok: np.ndarray, lens: np.ndarray, 
     both = np.flatnonzero(default_ok & reached)
     ratio = best[both] / default_len[both]
     bins = []
-    for lo, hi in zip(out_fly.ANGLE_BINS, out_fly.ANGLE_BINS[1:]):
-        sel = [j for j, i in enumerate(both) if lo <= angles[i] < hi or (hi == out_fly.ANGLE_BINS[-1] and angles[i] == hi)]
+    for lo, hi, sel in out_fly.angle_bins(both, angles):
         bins.append({
             "angle_deg": [lo, hi], "goals": len(sel),
             "pid_mean_length": _mean(default_len[both[sel]]), "mean_length": _mean(best[both[sel]]),
