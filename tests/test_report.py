@@ -442,3 +442,61 @@ def test_the_budget_figure_gives_every_run_its_own_colour_and_keeps_the_legend_o
         assert len(seeds) == 2 and {ln.get_linestyle() for ln in seeds} == {mean.get_linestyle()} == {"--" if k % 2 else "-"}
     legend = ax.get_legend()
     assert legend is not None and legend.get_bbox_to_anchor().x0 > ax.get_window_extent().x1 - 1  # beside the axes
+
+
+def _seed_evals(seeds: list[int], nmr: list[float], budget: dict[int, list[float]] | None = None) -> dict:
+    per_seed = {}
+    for i, (s, v) in enumerate(zip(seeds, nmr)):
+        per_seed[str(s)] = {"success_rate_nmr": v, "mean_length": 140.0, "n_goals": 1000}
+        if budget:
+            per_seed[str(s)]["budget"] = {str(n): {"success_rate_nmr": b[i], "mean_length": 150.0} for n, b in budget.items()}
+    return {"per_seed": per_seed}
+
+
+def test_runs_that_differ_only_in_their_seeds_are_pooled_into_one_run_of_all_their_seeds():
+    from gcpo.pipeline.ablations import curriculum_section, pool_seeds
+
+    base = _run("this run (params.yaml)", {}, {"metrics/evaluate/gcpo.json": _seed_evals([0, 1], [0.54, 0.66]),
+                                              "metrics/evaluate/gcpo_no_curriculum.json": _seed_evals([0, 1], [0.6, 0.54])})
+    base.params["seeds"] = [0, 1]
+    pid = {"per_seed": {"0": {"success_rate_nmr": 0.365, "mean_length": 187.5, "n_goals": 1000}}}
+    copy_g, copy_u = base.metrics["metrics/evaluate/gcpo.json"], base.metrics["metrics/evaluate/gcpo_no_curriculum.json"]
+    four = {"train_gcpo.ppo.total_steps": 4_000_000, "train_gcpo.checkpoints": [1_600_000]}
+
+    def exp(name, seeds, uniform, mega, **more):
+        metrics = {"metrics/evaluate/demonstrator.json": pid,
+                   "metrics/evaluate/gcpo.json": copy_g if mega is None else _seed_evals(seeds, mega, {1_600_000: mega}),
+                   "metrics/evaluate/gcpo_no_curriculum.json":
+                       copy_u if uniform is None else _seed_evals(seeds, uniform, {1_600_000: uniform})}  # fmt: skip
+        r = _run(name, {**four, **more, **({"seeds": seeds} if seeds != [0, 1] else {})}, metrics)
+        r.params["seeds"] = seeds
+        return r
+
+    uni01 = exp("uni", [0, 1], [0.852, 0.885], None)
+    uni23 = exp("uni-s23", [2, 3], [0.832, 0.846], None)
+    mega01 = exp("mega", [0, 1], None, [0.899, 0.825])
+    mega23 = exp("mega-s23", [2, 3], None, [0.80, 0.81])
+    again = exp("uni-again", [0, 1], [0.852, 0.885], None, **{"compute.env_workers": 2})  # seeds 0, 1 again: not added
+    other = exp("other-s23", [2, 3], [0.5, 0.5], None, **{"train_gcpo.ppo.lr": 0.001})  # other params: not pooled
+    runs = [base, uni01, mega01, again, uni23, mega23, other]
+    out = pool_seeds(runs)
+    assert out[: len(runs)] == runs and len(out) == len(runs) + 1
+    pooled = out[-1]
+    assert pooled.name == "uni + mega + uni-s23 + mega-s23"
+    assert pooled.params["seeds"] == [0, 1, 2, 3] and pooled.changed["seeds"] == [0, 1, 2, 3]
+    uniform = pooled.metrics["metrics/evaluate/gcpo_no_curriculum.json"]
+    assert list(uniform["per_seed"]) == ["0", "1", "2", "3"]
+    assert uniform["success_rate_nmr"] == pytest.approx((0.852 + 0.885 + 0.832 + 0.846) / 4)
+    assert list(pooled.metrics["metrics/evaluate/gcpo.json"]["per_seed"]) == ["0", "1", "2", "3"]
+    assert pooled.metrics["metrics/evaluate/demonstrator.json"] is pid  # not per seed: kept as it is
+    # the budget table checks the targets on all four seeds; the curriculum pairs the pooled arms
+    text = "\n".join(budget_section(out))
+    assert "- `uni + mega + uni-s23 + mega-s23` (w/o curriculum): ≥ 85 % on every seed by 4M steps: no (the weakest seed's best: 83.2 %)" in text
+    rows = [ln for ln in text.splitlines() if ln.startswith("| `uni + mega + uni-s23 + mega-s23` (w/o curriculum) | 4M |")]
+    assert len(rows) == 1 and rows[0].split(" | ")[3] == "85.2 / 88.5 / 83.2 / 84.6"
+    pair = [ln for ln in curriculum_section(out) if ln.startswith("| ") and "`uni + mega + uni-s23 + mega-s23`" in ln]
+    assert len(pair) == 2 and pair[0].startswith("| uniform (GCPO w/o curriculum); seeds [0, 1, 2, 3],")
+    assert pair[1].split(" | ")[3] == "89.9 / 82.5 / 80.0 / 81.0"
+    # one run per seed set, or a stage a second run did not run itself (the baseline's file): nothing to pool
+    assert pool_seeds([base, uni01, mega01]) == [base, uni01, mega01]
+    assert pool_seeds([base, uni01, mega23]) == [base, uni01, mega23]

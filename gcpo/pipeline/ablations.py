@@ -178,6 +178,119 @@ def workspace_run(params: Mapping[str, Any], metrics_dir: str | Path, demos_dir:
     return Run(name="this run (params.yaml)", params=flatten(params), metrics=metrics)
 
 
+SEEDS_KEY = "seeds"
+"""the param that lists a run's seeds: runs that differ only in it are pooled (:func:`pool_seeds`)"""
+
+
+def _seed_set(run: Run) -> frozenset[int] | None:
+    """``run``'s seeds, or None where its ``seeds`` param is not a list of distinct integers."""
+    s = run.params.get(SEEDS_KEY)
+    if not isinstance(s, list) or not s or not all(isinstance(x, int) and not isinstance(x, bool) for x in s):
+        return None
+    return frozenset(s) if len(set(s)) == len(s) else None
+
+
+def _dumps(x: Any) -> str:
+    return json.dumps(x, sort_keys=True)
+
+
+def _own_per_seed(run: Run, path: str, seeds: frozenset[int], outside: Sequence[Run]) -> Mapping[str, Any] | None:
+    """``run``'s per-seed results in the metrics file ``path`` when they are its own: one entry per
+    seed of ``seeds`` and no other run's file (DVC hands an experiment the file of the commit it ran
+    from for every stage it did not run); else None."""
+    m = run.metrics.get(path)
+    per_seed = m.get("per_seed") if isinstance(m, Mapping) else None
+    if not isinstance(per_seed, Mapping) or set(per_seed) != {str(s) for s in seeds}:
+        return None
+    mine = _dumps(per_seed)
+    for q in outside:
+        theirs = q.metrics.get(path)
+        if isinstance(theirs, Mapping) and _dumps(theirs.get("per_seed")) == mine:
+            return None
+    return per_seed
+
+
+def _pooled_file(per_seed: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """A metrics file of the pooled ``per_seed`` results: each number every seed has, as its mean
+    over the seeds and its population std (``<key>_std``), as the stages aggregate them."""
+    rows = [r for r in per_seed.values() if isinstance(r, Mapping)]
+    out: dict[str, Any] = {}
+    for k in rows[0] if rows else ():
+        vals = [r.get(k) for r in rows]
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+            out[k], out[f"{k}_std"] = mean_std([float(v) for v in vals])
+    out["per_seed"] = dict(per_seed)
+    return out
+
+
+def pool_seeds(runs: Sequence[Run]) -> list[Run]:
+    """``runs``, then one run per class of them that ran the same params but their seeds
+    (``seeds``; the same checkpoints; :data:`FREE_KEYS` aside): the class's seeds as one run, named
+    ``a + b`` after the runs it drew on, so that an experiment repeated on other seeds
+    (``-S 'seeds=[2,3]'``) widens the tables' figures and intervals instead of only standing beside
+    them. Per metrics file (an evaluation, BC), the per-seed results of every run whose results
+    there are its own (an entry per seed it ran, and no other run's file: DVC hands an experiment
+    the file of the commit it ran from for each stage it did not run), the first run for a seed
+    kept where seeds repeat; a file is pooled when two runs or more add to it, and kept when it then
+    covers every pooled seed. A file no seed keys, the same in every run of the class (the
+    demonstrator's evaluation, the demonstration sets), is kept as it is. A class with nothing to
+    pool adds no run."""
+    base_seeds = _seed_set(runs[0]) if runs else None
+    classes: list[list[Run]] = []
+    for r in runs:
+        if _seed_set(r) is None:
+            continue
+        for c in classes:
+            if _same_params(c[0], r, but=(SEEDS_KEY,)) and _same(
+                    c[0].params.get("train_gcpo.checkpoints"), r.params.get("train_gcpo.checkpoints")):  # fmt: skip
+                c.append(r)
+                break
+        else:
+            classes.append([r])
+    pooled = []
+    for c in (c for c in classes if len(c) > 1):
+        outside = [q for q in runs if all(q is not m for m in c)]
+        owners: dict[str, list[tuple[Run, Mapping[str, Any]]]] = {}
+        for path in sorted(set().union(*(m.metrics for m in c))):
+            found: list[tuple[Run, Mapping[str, Any]]] = []
+            taken: set[int] = set()
+            for m in c:
+                seeds = _seed_set(m) or frozenset()
+                own = _own_per_seed(m, path, seeds, outside)
+                if own is not None and not taken & seeds:
+                    found.append((m, own))
+                    taken |= seeds
+            if len(found) > 1:
+                owners[path] = found
+        if not owners:
+            continue
+        seeds = sorted({int(k) for found in owners.values() for _, own in found for k in own})
+        metrics: dict[str, Any] = {}
+        for path in sorted(set.intersection(*(set(m.metrics) for m in c))):
+            files = [m.metrics[path] for m in c]
+            keyed = isinstance(files[0], Mapping) and "per_seed" in files[0]
+            if all(_dumps(f) == _dumps(files[0]) for f in files) and (not keyed or path.endswith(f"/{DEMONSTRATOR}.json")):
+                metrics[path] = files[0]
+        used: list[Run] = []
+        for path, found in owners.items():
+            merged = {k: v for _, own in found for k, v in own.items()}
+            if sorted(int(k) for k in merged) == seeds:
+                metrics[path] = _pooled_file({k: merged[k] for k in sorted(merged, key=int)})
+                used.extend(m for m, _ in found if all(m is not u for u in used))
+        if not used:
+            continue
+        used = [m for m in c if any(m is u for u in used)]
+        changed: dict[str, Any] = {}
+        for m in used:
+            changed.update(m.changed)
+        changed.pop(SEEDS_KEY, None)
+        if base_seeds is None or set(seeds) != base_seeds:
+            changed[SEEDS_KEY] = seeds
+        pooled.append(Run(name=" + ".join(m.name for m in used), params=dict(c[0].params, **{SEEDS_KEY: seeds}),
+                          changed=changed, metrics=metrics))  # fmt: skip
+    return [*runs, *pooled]
+
+
 def mean_std(values: Sequence[float | None]) -> tuple[float, float]:
     """Mean and (population) std of ``values`` without None and NaN; NaN, NaN when none is left."""
     v = np.asarray([x for x in values if x is not None and not math.isnan(x)], dtype=float)
