@@ -25,7 +25,7 @@ import numpy as np
 from gcpo.config import SPEED_KNOBS
 from gcpo.experiments import flatten_params as flatten
 from gcpo.files import InputError, read_json
-from gcpo.pipeline.common import DEMONSTRATOR, EVAL_METHODS
+from gcpo.pipeline.common import DEMONSTRATOR, EVAL_METHODS, flat_summary
 from gcpo.quality import success_interval
 
 FREE_KEYS: tuple[str, ...] = ("refine_demos.iterations", "train_gcpo.checkpoints") + tuple(
@@ -210,19 +210,6 @@ def _own_per_seed(run: Run, path: str, seeds: frozenset[int], outside: Sequence[
     return per_seed
 
 
-def _pooled_file(per_seed: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
-    """A metrics file of the pooled ``per_seed`` results: each number every seed has, as its mean
-    over the seeds and its population std (``<key>_std``), as the stages aggregate them."""
-    rows = [r for r in per_seed.values() if isinstance(r, Mapping)]
-    out: dict[str, Any] = {}
-    for k in rows[0] if rows else ():
-        vals = [r.get(k) for r in rows]
-        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
-            out[k], out[f"{k}_std"] = mean_std([float(v) for v in vals])
-    out["per_seed"] = dict(per_seed)
-    return out
-
-
 def pool_seeds(runs: Sequence[Run]) -> list[Run]:
     """``runs``, then one run per class of them that ran the same params but their seeds
     (``seeds``; the same checkpoints; :data:`FREE_KEYS` aside): the class's seeds as one run, named
@@ -255,7 +242,7 @@ def pool_seeds(runs: Sequence[Run]) -> list[Run]:
             found: list[tuple[Run, Mapping[str, Any]]] = []
             taken: set[int] = set()
             for m in c:
-                seeds = _seed_set(m) or frozenset()
+                seeds = _seed_set(m) or frozenset()  # never empty: the classes hold runs with seeds
                 own = _own_per_seed(m, path, seeds, outside)
                 if own is not None and not taken & seeds:
                     found.append((m, own))
@@ -271,15 +258,15 @@ def pool_seeds(runs: Sequence[Run]) -> list[Run]:
             keyed = isinstance(files[0], Mapping) and "per_seed" in files[0]
             if all(_dumps(f) == _dumps(files[0]) for f in files) and (not keyed or path.endswith(f"/{DEMONSTRATOR}.json")):
                 metrics[path] = files[0]
-        used: list[Run] = []
+        drawn: set[int] = set()  # id() of the runs a kept file draws on
         for path, found in owners.items():
-            merged = {k: v for _, own in found for k, v in own.items()}
-            if sorted(int(k) for k in merged) == seeds:
-                metrics[path] = _pooled_file({k: merged[k] for k in sorted(merged, key=int)})
-                used.extend(m for m, _ in found if all(m is not u for u in used))
+            merged = {int(k): v for _, own in found for k, v in own.items()}
+            if sorted(merged) == seeds:
+                metrics[path] = flat_summary([dict(merged[s], seed=s) for s in seeds])
+                drawn.update(id(m) for m, _ in found)
+        used = [m for m in c if id(m) in drawn]
         if not used:
             continue
-        used = [m for m in c if any(m is u for u in used)]
         changed: dict[str, Any] = {}
         for m in used:
             changed.update(m.changed)
