@@ -297,13 +297,17 @@ def plot_goal_success(path: str | Path, goals: np.ndarray, success: np.ndarray, 
     return _save(fig, path)
 
 
+_BUDGET_MARKERS = ("o", "s", "^", "D", "v", "P")  # one per turn of the colour cycle
+
+
 def plot_budget_curve(curves: Sequence[tuple[str, Sequence[int], Sequence[Sequence[float]]]], path: Path, *,
                       dashed: Sequence[bool] | None = None) -> None:  # fmt: skip
     """NMR success against the training budget (log steps): per curve ``(label, steps, success)``,
     ``success[j][i]`` seed i's rate (a fraction) at ``steps[j]``, the seeds' mean as a line with
     markers and each seed as a thin line of the same colour; ``dashed[k]``: curve k's lines dashed.
-    Each curve has its own colour (matplotlib's 20-colour ``tab20`` cycle, so up to 20 runs never
-    share one) and the legend sits beside the axes, clear of the curves."""
+    Each curve has its own look: matplotlib's 20-colour ``tab20`` cycle, and a marker that changes
+    at every turn of that cycle (so curves 0 and 20 share a colour, never a colour and a marker); the
+    legend sits beside the axes, clear of the curves."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(10, 4.8))
     colours = plt.get_cmap("tab20").colors
@@ -311,7 +315,8 @@ def plot_budget_curve(curves: Sequence[tuple[str, Sequence[int], Sequence[Sequen
         rates = 100.0 * np.asarray(success, dtype=float)
         style = "--" if dashed is not None and dashed[k] else "-"
         colour = colours[k % len(colours)]
-        ax.plot(steps, rates.mean(axis=1), marker="o", ls=style, color=colour, label=label)
+        marker = _BUDGET_MARKERS[(k // len(colours)) % len(_BUDGET_MARKERS)]
+        ax.plot(steps, rates.mean(axis=1), marker=marker, ls=style, color=colour, label=label)
         for i in range(rates.shape[1]):
             ax.plot(steps, rates[:, i], color=colour, ls=style, alpha=0.35, lw=0.8)
     ax.set_xscale("log")

@@ -423,23 +423,27 @@ def test_the_curriculum_arms_are_ranked_against_uniform_goals_only_when_the_inte
     assert "| – | – | not run | – | – |" in alone and alone[-1] == "Runs: none yet."
 
 
-def test_the_budget_figure_gives_every_run_its_own_colour_and_keeps_the_legend_off_the_curves(tmp_path, monkeypatch):
+def test_the_budget_figure_gives_every_run_its_own_look_and_keeps_the_legend_off_the_curves(tmp_path, monkeypatch):
     import matplotlib.colors as mcolors
 
     from gcpo import figures
 
     shown = {}
     monkeypatch.setattr(figures, "_save_tight", lambda fig, path: shown.update(fig=fig))
-    curves = [(f"run-{k}", [1_600_000, 4_000_000], [[0.5, 0.6], [0.7, 0.8]]) for k in range(13)]
-    figures.plot_budget_curve(curves, tmp_path / "budget_curve.png", dashed=[k % 2 == 1 for k in range(13)])
+    n = 45  # more runs than two turns of the 20-colour cycle (the committed report draws 24)
+    curves = [(f"run-{k}", [1_600_000, 4_000_000], [[0.5, 0.6], [0.7, 0.8]]) for k in range(n)]
+    figures.plot_budget_curve(curves, tmp_path / "budget_curve.png", dashed=[k % 2 == 1 for k in range(n)])
     ax = shown["fig"].axes[0]
     means = [ln for ln in ax.get_lines() if ln.get_label().startswith("run-")]
     assert [ln.get_label() for ln in means] == [c[0] for c in curves]
     colours = [mcolors.to_hex(ln.get_color()) for ln in means]
-    assert len(set(colours)) == 13, colours  # 13 runs (the committed report's count), 13 colours
+    assert len(set(colours[:20])) == 20, colours  # the first 20 runs: 20 colours
+    looks = {(c, ln.get_marker()) for c, ln in zip(colours, means)}
+    assert len(looks) == n, looks  # beyond 20, a colour comes back with another marker: no two runs alike
     for k, mean in enumerate(means):  # each seed's thin line in its run's colour and style
-        seeds = [ln for ln in ax.get_lines() if ln.get_label().startswith("_") and mcolors.to_hex(ln.get_color()) == colours[k]]
-        assert len(seeds) == 2 and {ln.get_linestyle() for ln in seeds} == {mean.get_linestyle()} == {"--" if k % 2 else "-"}
+        thin = [ln for ln in ax.get_lines() if ln.get_label().startswith("_") and mcolors.to_hex(ln.get_color()) == colours[k]]
+        assert len(thin) == 2 * len([c for c in colours if c == colours[k]])  # 2 seeds per run of that colour
+        assert {ln.get_linestyle() for ln in thin} == {"--" if k % 2 else "-"} == {mean.get_linestyle()}
     legend = ax.get_legend()
     assert legend is not None and legend.get_bbox_to_anchor().x0 > ax.get_window_extent().x1 - 1  # beside the axes
 
