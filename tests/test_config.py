@@ -34,7 +34,7 @@ SECTIONS = [
 
 
 @pytest.mark.parametrize("path", ["params.yaml", "profiles/paper.yaml", "profiles/long.yaml", "profiles/energy.yaml",
-                                  "profiles/long-ep2.yaml"])
+                                  "profiles/long-ep2.yaml", "profiles/4m.yaml"])
 @pytest.mark.parametrize("cls, name", SECTIONS)
 def test_shipped_params_validate(cls, name, path):
     obj = load_section(cls, name, path)
@@ -79,6 +79,16 @@ def test_long_ep2_profile_is_the_long_one_with_two_ppo_passes_per_rollout():
     changed = {k: ep2[k] for k in ep2 if ep2[k] != long.get(k)}
     assert changed == {"train_gcpo.ppo.n_epochs": 2}
     assert set(ep2) == set(long)
+
+
+def test_4m_profile_is_the_default_with_the_4m_recipe():
+    from gcpo.experiments import flatten_params
+
+    default, recipe = (flatten_params(read_params(p)) for p in ("params.yaml", "profiles/4m.yaml"))
+    changed = {k: recipe[k] for k in recipe if recipe[k] != default.get(k)}
+    assert changed == {"train_gcpo.ppo.total_steps": 4_000_000, "train_gcpo.checkpoints": [1_600_000],
+                       "train_gcpo.ppo.n_epochs": 2, "train_gcpo.ppo.lr": 6e-4, "train_gcpo.ppo.log_std": -1.0}
+    assert set(recipe) == set(default)
 
 
 def test_shipped_params_have_no_extra_sections():
