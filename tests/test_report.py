@@ -430,7 +430,7 @@ def test_the_budget_figure_gives_every_run_its_own_look_and_keeps_the_legend_off
 
     shown = {}
     monkeypatch.setattr(figures, "_save_tight", lambda fig, path: shown.update(fig=fig))
-    n = 45  # more runs than two turns of the 20-colour cycle (the committed report draws 24)
+    n = 45  # more runs than two turns of the 20-colour cycle (the committed report draws more than 20)
     curves = [(f"run-{k}", [1_600_000, 4_000_000], [[0.5, 0.6], [0.7, 0.8]]) for k in range(n)]
     figures.plot_budget_curve(curves, tmp_path / "budget_curve.png", dashed=[k % 2 == 1 for k in range(n)])
     ax = shown["fig"].axes[0]
