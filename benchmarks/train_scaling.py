@@ -1,20 +1,26 @@
 """One training on several cores: a seed's KL-PPO + curriculum steps/s with its envs stepped by
-1, 2, ... worker processes, measured in the same run, and the wall time that these figures
-project for the default pipeline and the paper profile on bigger machines.
+1, 2, ... worker processes and its PPO update on as many torch threads, measured in the same run,
+and the wall time that these figures project for the default pipeline and the paper profile on
+bigger machines.
 
 Each run trains the same fresh policy with ``params.yaml``'s ``train_gcpo`` settings (16 envs,
 gSDE, the curriculum's online evaluations) for ``--steps`` env steps; the worker counts
 alternate (1, 2, 1, 2, ...) so that the drift of a shared machine hits them alike, and the
-workers' start-up is left out of the timed part (it is reported on its own). The same run
-measures the vec env alone (random actions, no learner) with 1 worker: the share of a 1-worker
-training step spent stepping envs, ``f = train rate / env rate``, is what more workers can
-shrink (Amdahl: ``s(w) = 1 / ((1 - f) + f / w)``).
+workers' start-up is left out of the timed part (it is reported on its own). ``--serial-update``
+adds, in the same alternation, runs of 2 workers whose update stays on one thread (how a
+training used its cores before the update was threaded), to show what the threads give.
+
+The same run measures the vec env alone (random actions, no learner) with 1 worker, and times
+the update inside the 1-worker runs: the share of a 1-worker training step that more cores can
+shrink is the envs' share (train rate / env rate) plus the update's (update time / run time),
+``f``; the rest (the rollouts' policy forward, SB3's bookkeeping, the curriculum) stays on one
+core (Amdahl: ``s(w) = 1 / ((1 - f) + f / w)``).
 
 The projection takes the measured rates of this run and the stage figures of the committed
 default run (``metrics/``) and states its assumptions in the record. Prints JSON (also written
 to ``benchmarks/results/train_scaling.json`` with the machine, ``record.py``).
 
-    python benchmarks/train_scaling.py [--steps 200000] [--repeats 2] [--workers 1 2]
+    python benchmarks/train_scaling.py [--steps 200000] [--repeats 2] [--workers 1 2] [--serial-update]
 """
 
 from __future__ import annotations
@@ -32,8 +38,10 @@ import record
 REPO = Path(__file__).resolve().parents[1]
 
 
-def train_rate(workers: int, steps: int, seed: int) -> tuple[float, float]:
-    """(steps/s of ``learn``, seconds to build the model and start its workers)."""
+def train_rate(workers: int, steps: int, seed: int, *, update_threads: int | None = None) -> tuple[float, float, float]:
+    """(steps/s of ``learn``, seconds to build the model and start its workers, the share of
+    ``learn``'s time spent in the PPO update); the update on ``update_threads`` threads (default:
+    ``workers``, as the training stages run it)."""
     import torch
 
     from gcpo.config import EnvParams, TrainParams, load_section
@@ -51,11 +59,25 @@ def train_rate(workers: int, steps: int, seed: int) -> tuple[float, float]:
         curriculum=make_curriculum(tp.curriculum, env, seed + 1, None), env_kwargs=env.env_kwargs(),
         eval_freq=tp.curriculum.eval_freq, n_eval_goals=tp.curriculum.n_eval_goals, seed=seed + 2, n_eval_envs=8,
     )
+    if update_threads is not None:
+        model.update_threads = update_threads
     start = time.perf_counter() - t0
+    update_s = [0.0]
+    inner = model.train
+
+    def timed_train() -> None:
+        t = time.perf_counter()
+        try:
+            inner()
+        finally:
+            update_s[0] += time.perf_counter() - t
+
+    model.train = timed_train  # type: ignore[method-assign]
     try:
         t0 = time.perf_counter()
         model.learn(total_timesteps=steps, callback=[cb])
-        return model.num_timesteps / (time.perf_counter() - t0), start
+        wall = time.perf_counter() - t0
+        return model.num_timesteps / wall, start, update_s[0] / wall
     finally:
         model.env.close()
 
@@ -100,9 +122,9 @@ def _params(path: str) -> dict:
 
 def project(r1: float, f: float, eff2: float) -> dict:
     """Hours of the default pipeline and of the paper profile on 2 cores, one 64-core machine and
-    four of them, from this run's training rate ``r1`` (1 worker), env share ``f`` and the
-    measured 2-worker efficiency ``eff2`` (measured speed-up / Amdahl's), and the committed
-    default run's stage figures."""
+    four of them, from this run's training rate ``r1`` (1 worker), parallel share ``f`` (envs and
+    update) and the measured 2-worker efficiency ``eff2`` (measured speed-up / Amdahl's), and the
+    committed default run's stage figures."""
     collect = _load("metrics/collect_demos.json")
     refine = _load("metrics/refine_demos.json")
     bc = _load("metrics/pretrain_bc.json")
@@ -167,7 +189,7 @@ def project(r1: float, f: float, eff2: float) -> dict:
         }
     out["inputs"] = {
         "train_steps_per_s_1_worker": round(r1, 1),
-        "env_share_f": round(f, 3),
+        "parallel_share_f": round(f, 3),
         "two_worker_efficiency_vs_amdahl": round(eff2, 3),
         "grid_rollout_steps_per_s_per_core": round(grid_core_steps_s, 1),
         "grid_steps_per_goal_at_T400": round(steps_per_goal, 1),
@@ -176,8 +198,9 @@ def project(r1: float, f: float, eff2: float) -> dict:
         "refine_committed_s": refine["d1"]["time_s"],
     }
     out["assumptions"] = [
-        "every core is as fast as one of this machine's; a training of w env workers runs at "
-        "r1 * amdahl(f, w) * (measured 2-worker speed-up / amdahl(f, 2)), w capped at n_envs (one env per worker)",
+        "every core is as fast as one of this machine's; a training of w env workers (its update on w threads) "
+        "runs at r1 * amdahl(f, w) * (measured 2-worker speed-up / amdahl(f, 2)), w capped at n_envs (one env "
+        "per worker), f the envs' and the update's share of a 1-worker step",
         "one training runs on one node; the seeds of a stage run side by side (on a cluster: spread over the nodes "
         "by the ray backend), the three training variants and the stages run one after another (dvc repro)",
         "the per-step cost of KL-PPO does not change with n_envs / n_steps / batch size (the paper profile's "
@@ -206,36 +229,49 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--env-seconds", type=float, default=5.0, help="seconds of the env-only measurement")
+    ap.add_argument("--serial-update", action="store_true",
+                    help="also run 2 workers with the update on one thread (the update's threads' share)")
     record.add_arguments(ap)
     args = ap.parse_args(argv)
     if 1 not in args.workers:
         ap.error("--workers must include 1 (the baseline)")
-    rates: dict[int, list[float]] = {w: [] for w in args.workers}
-    starts: dict[int, list[float]] = {w: [] for w in args.workers}
+    arms = [(w, None) for w in args.workers] + ([(2, 1)] if args.serial_update else [])
+    label = {a: str(a[0]) if a[1] is None else f"{a[0]}_serial_update" for a in arms}
+    rates: dict[tuple, list[float]] = {a: [] for a in arms}
+    starts: dict[tuple, list[float]] = {a: [] for a in arms}
+    update_share: list[float] = []
     for r in range(args.repeats):
-        for w in args.workers:
-            rate, start = train_rate(w, args.steps, seed=r)
-            rates[w].append(rate)
-            starts[w].append(start)
-            print(f"{w} worker(s), run {r}: {rate:.0f} steps/s (start-up {start:.1f} s)", file=sys.stderr, flush=True)
+        for a in arms:
+            rate, start, upd = train_rate(a[0], args.steps, seed=r, update_threads=a[1])
+            rates[a].append(rate)
+            starts[a].append(start)
+            if a == (1, None):
+                update_share.append(upd)
+            print(f"{label[a]} worker(s), run {r}: {rate:.0f} steps/s (start-up {start:.1f} s, update "
+                  f"{100 * upd:.0f} % of the run)", file=sys.stderr, flush=True)
     env1 = env_rate(1, args.env_seconds)
     env_w = {w: env_rate(w, args.env_seconds) for w in args.workers if w != 1}
-    mean = {w: sum(v) / len(v) for w, v in rates.items()}
-    f = min(0.999, mean[1] / env1)
-    speedup = {w: mean[w] / mean[1] for w in args.workers}
-    w2 = 2 if 2 in mean else max(args.workers)
-    eff2 = speedup[w2] / amdahl(f, w2) if w2 != 1 else 1.0
+    mean = {a: sum(v) / len(v) for a, v in rates.items()}
+    base = mean[(1, None)]
+    env_share = min(0.999, base / env1)
+    upd_share = sum(update_share) / len(update_share)
+    f = min(0.999, env_share + upd_share)
+    speedup = {a: mean[a] / base for a in arms}
+    w2 = 2 if 2 in args.workers else max(args.workers)
+    eff2 = speedup[(w2, None)] / amdahl(f, w2) if w2 != 1 else 1.0
     out = {
         "steps_per_run": args.steps,
-        "train_steps_per_s": {str(w): [round(x, 1) for x in v] for w, v in rates.items()},
-        "train_mean_steps_per_s": {str(w): round(v, 1) for w, v in mean.items()},
-        "speedup_vs_1_worker": {str(w): round(v, 3) for w, v in speedup.items()},
+        "train_steps_per_s": {label[a]: [round(x, 1) for x in v] for a, v in rates.items()},
+        "train_mean_steps_per_s": {label[a]: round(v, 1) for a, v in mean.items()},
+        "speedup_vs_1_worker": {label[a]: round(v, 3) for a, v in speedup.items()},
         "target_speedup_2_workers": 1.7,
-        "worker_start_s": {str(w): round(sum(v) / len(v), 2) for w, v in starts.items()},
+        "worker_start_s": {label[a]: round(sum(v) / len(v), 2) for a, v in starts.items()},
         "env_only_steps_per_s": {"1": round(env1, 1), **{str(w): round(v, 1) for w, v in env_w.items()}},
-        "env_share_f": round(f, 3),
+        "env_share": round(env_share, 3),
+        "update_share_1_worker": round(upd_share, 3),
+        "parallel_share_f": round(f, 3),
         "amdahl_speedup": {str(w): round(amdahl(f, w), 3) for w in (2, 4, 8, 16)},
-        "projection": project(mean[1], f, eff2),
+        "projection": project(base, f, eff2),
     }
     record.save("train_scaling", out, args)
     return 0

@@ -95,15 +95,16 @@ def build_kl_ppo(
     batch_size: int | None = None, n_epochs: int | None = None, kl_coef: float | None = None, env_workers: int = 1,
 ):
     """A :class:`gcpo.rl.KLRegularizedPPO` on ``n_envs`` training envs (policy 128x128 Tanh, separate nets),
-    stepped in ``env_workers`` worker processes (1: in this process; a pure speed knob, the same
-    model for any value). Close ``model.env`` when done to stop the workers."""
+    stepped in ``env_workers`` worker processes (1: in this process), its PPO update on as many
+    torch threads (the workers wait while it runs): a pure speed knob, the same model for any
+    value. Close ``model.env`` when done to stop the workers."""
     from gcpo.rl import KLRegularizedPPO, make_policy_kwargs, make_vec_env
 
     venv = make_vec_env(
         env_kwargs=env.env_kwargs(), n_envs=n_envs or ppo.n_envs, seed=seed, reward_scale=ppo.reward_scale,
         n_workers=env_workers,
     )
-    return KLRegularizedPPO(
+    model = KLRegularizedPPO(
         policy="MlpPolicy",
         env=venv,
         kl_coef=ppo.kl_coef if kl_coef is None else kl_coef,
@@ -124,3 +125,5 @@ def build_kl_ppo(
         device="cpu",
         verbose=0,
     )
+    model.update_threads = max(1, int(env_workers))
+    return model

@@ -175,9 +175,14 @@ class KLRegularizedPPO(PPO):
 
     Extra logs: ``train/kl_ref`` (mean KL over all minibatches of the update, in nats per
     sample), ``train/kl_coef`` and ``train/kl_loss`` (``kl_coef * kl_ref``).
+
+    ``update_threads`` (attribute, default 1; not saved with the model) is how many torch threads
+    the update (:meth:`train`) runs on; the rollouts keep the process's own count. A speed knob
+    only: the update's bytes do not depend on it (see :meth:`update_threads_exact`).
     """
 
     reference_policy: ActorCriticPolicy
+    update_threads: int = 1
 
     def __init__(
         self,
@@ -250,6 +255,9 @@ class KLRegularizedPPO(PPO):
         # a placeholder reference (KL 0 at the start); also what `load` restores the saved one into
         self.reference_policy = frozen_copy(self.policy, device=self.device)  # type: ignore[assignment]
         self.last_kl_ref = float("nan")
+
+    def _excluded_save_params(self) -> List[str]:
+        return [*super()._excluded_save_params(), "update_threads"]  # where it ran, not what it computed
 
     def _get_torch_save_params(self) -> Tuple[List[str], List[str]]:
         state_dicts, torch_vars = super()._get_torch_save_params()
@@ -379,7 +387,37 @@ class KLRegularizedPPO(PPO):
             del self.policy.forward
 
     # ------------------------------------------------------------------ the update
+    def update_threads_exact(self) -> bool:
+        """Whether the update's bytes are the same on any number of torch threads.
+
+        Threads split the update's matrix products (MKL's sgemm splits the output, never the
+        inner sum, for these shapes: tested) and its element-wise operations, which are exact
+        under any split, and the reductions of torch's CPU kernels over the rows of a minibatch to
+        fewer outputs, which are split over the outputs. What a thread count can change is a
+        reduction of one tensor to a single number, which torch splits over threads once the
+        tensor has ``GRAIN_SIZE`` (32768) elements or more: here a minibatch's losses (``batch_size``
+        rows, ``batch_size x act_dim`` for the summed log-probabilities) and each parameter's norm in
+        the gradient clipping. So: exact while those stay below the grain.
+        """
+        grain = 32768  # at::internal::GRAIN_SIZE
+        act = int(np.prod(self.action_space.shape)) if self.action_space.shape else 1
+        largest = max(p.numel() for p in self.policy.parameters())
+        return self.batch_size * max(act, 1) < grain and largest < grain
+
     def train(self) -> None:
+        """The PPO update (:meth:`_train`) on ``update_threads`` torch threads, where that is
+        exact (:meth:`update_threads_exact`); on this process's thread count otherwise."""
+        threads = int(self.update_threads)
+        before = th.get_num_threads()
+        if threads <= 1 or threads == before or not self.update_threads_exact():
+            return self._train()
+        th.set_num_threads(threads)
+        try:
+            return self._train()
+        finally:
+            th.set_num_threads(before)
+
+    def _train(self) -> None:
         """SB3 ``PPO.train`` (2.2.1) with the KL term added to every minibatch's loss."""
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)

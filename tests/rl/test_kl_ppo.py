@@ -189,3 +189,79 @@ def test_reference_computed_once_per_update_is_bit_identical(env_kwargs, monkeyp
     for k in sa:
         assert th.equal(sa[k]["exp_avg_sq"], sb[k]["exp_avg_sq"])
     assert cached.last_kl_ref == plain.last_kl_ref and cached.last_kl_ref > 0
+
+
+def _one_update(model: KLRegularizedPPO, threads: int, state: tuple) -> tuple[dict, list[int]]:
+    """The model's next PPO update on ``threads`` threads from a saved state: its weights and
+    Adam moments, and the thread counts the update ran on."""
+    import copy
+
+    policy_sd, optim_sd, n_updates, np_rng, th_rng = state
+    model.policy.load_state_dict(policy_sd)
+    model.policy.optimizer.load_state_dict(copy.deepcopy(optim_sd))  # Adam steps its state in place
+    model._n_updates = n_updates
+    np.random.set_state(np_rng)
+    th.set_rng_state(th_rng)
+    model.update_threads = threads
+    seen: list[int] = []
+    inner = model._train
+    model._train = lambda: (seen.append(th.get_num_threads()), inner())[1]  # type: ignore[method-assign]
+    try:
+        model.train()
+    finally:
+        del model._train
+    out = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    out.update({f"adam/{k}/{n}": t.clone() for k, s in model.policy.optimizer.state_dict()["state"].items()
+                for n, t in s.items()})  # fmt: skip
+    return out, seen
+
+
+@pytest.mark.slow
+def test_the_update_gives_the_same_bytes_on_any_number_of_threads(env_kwargs):
+    """A training's PPO update runs on ``update_threads`` torch threads (the cores its env workers
+    leave idle while it runs) and writes the same weights and Adam moments, bit for bit, on 1, 2
+    or 3 threads: the training's shape of minibatch (1024 rows) and nets, a real rollout."""
+    import copy
+
+    th.set_num_threads(1)
+    env = make_vec_env(env_kwargs=env_kwargs, n_envs=8, seed=3, reward_scale=0.01)
+    model = KLRegularizedPPO("MlpPolicy", env, n_steps=256, batch_size=1024, n_epochs=2, seed=5, use_sde=True,
+                             kl_coef=0.01, policy_kwargs=make_policy_kwargs(log_std_init=-1.6))
+    try:
+        model.set_reference_policy(model.policy, log_std=-2.0)  # a KL term that is not 0
+        model.learn(2 * 8 * 256)  # two rollouts, two updates: Adam's moments are not 0
+        state = (copy.deepcopy(model.policy.state_dict()), copy.deepcopy(model.policy.optimizer.state_dict()),
+                 model._n_updates, np.random.get_state(), th.get_rng_state())
+        assert model.update_threads_exact()
+        one, seen1 = _one_update(model, 1, state)
+        for threads in (2, 3):
+            many, seen = _one_update(model, threads, state)
+            assert seen == [threads] and th.get_num_threads() == 1  # on its threads, then back
+            assert one.keys() == many.keys()
+            assert [k for k in one if not th.equal(one[k], many[k])] == [], threads
+        assert seen1 == [1]
+        assert not th.equal(one["log_std"], state[0]["log_std"])  # the update did move the weights
+    finally:
+        env.close()
+
+
+def test_update_threads_is_not_saved_and_falls_back_where_a_split_could_round(env_kwargs, tmp_path):
+    """``update_threads`` says where the update ran, not what it computed: it is not in the
+    saved model. A minibatch whose losses torch would reduce in per-thread parts (>= 32768
+    numbers) keeps the update on the process's own thread count."""
+    env = make_vec_env(env_kwargs=env_kwargs, n_envs=2, seed=3, reward_scale=0.01)
+    model = KLRegularizedPPO("MlpPolicy", env, **PPO_KW)
+    try:
+        model.update_threads = 4
+        model.save(tmp_path / "m.zip")
+        back = KLRegularizedPPO.load(tmp_path / "m.zip", env=env)
+        assert back.update_threads == 1 and model.update_threads_exact()
+        model.batch_size = 32768 // 4  # x 4 action dims: the grain
+        assert not model.update_threads_exact()
+        seen: list[int] = []
+        model._train = lambda: seen.append(th.get_num_threads())  # type: ignore[method-assign]
+        th.set_num_threads(1)
+        model.train()
+        assert seen == [1]
+    finally:
+        env.close()

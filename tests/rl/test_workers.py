@@ -129,8 +129,8 @@ def test_attributes_methods_and_a_dead_worker():
 @pytest.mark.slow
 def test_kl_ppo_with_the_curriculum_trains_the_same_model_with_two_workers():
     """The training stage's model and curriculum callback: the same weights, bit for bit, with
-    the envs in this process or in two workers (the curriculum installs its goal queue at each
-    evaluation)."""
+    the envs in this process or in two workers and the update on one thread or two (the
+    curriculum installs its goal queue at each evaluation)."""
     from gcpo.config import EnvParams, PPOParams, CurriculumParams
     from gcpo.pipeline.models import build_kl_ppo
     from gcpo.pipeline.train import make_curriculum
@@ -143,6 +143,7 @@ def test_kl_ppo_with_the_curriculum_trains_the_same_model_with_two_workers():
 
     def train(workers: int) -> bytes:
         model = build_kl_ppo(env=env, ppo=ppo, seed=11, env_workers=workers)
+        assert model.update_threads == workers  # the update on the workers' cores too
         cb = CurriculumCallback(curriculum=make_curriculum(cur, env, 12, None), env_kwargs=env.env_kwargs(),
                                 eval_freq=cur.eval_freq, n_eval_goals=cur.n_eval_goals, seed=13)
         try:
