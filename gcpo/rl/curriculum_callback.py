@@ -164,7 +164,15 @@ class CurriculumCallback(BaseCallback):
 
     def _evaluate(self, goals: np.ndarray):
         """Fly ``goals`` deterministically: (success under the env's reward, NMR success, MR
-        success, lengths, the goals to record)."""
+        success, lengths, the goals to record). Training envs stepped by worker processes
+        (:class:`gcpo.rl.workers.WorkerVecEnv`) fly them too, a part each (the same results)."""
+        from gcpo.rl.policies import base_vec_env
+        from gcpo.rl.workers import WorkerVecEnv
+
+        venv = base_vec_env(self.training_env) if self.training_env is not None else None
+        if isinstance(venv, WorkerVecEnv) and venv.n_workers > 1:
+            result = venv.evaluate_goals(self.model.policy, goals, env_kwargs=self.env_kwargs, n_envs=self.n_eval_envs)
+            return result.success, result.success_nmr, result.success_mr, result.length, self._recorded(result)
         if self._evaluator is None:
             self._evaluator = GoalEvaluator(env_kwargs=self.env_kwargs, n_envs=self.n_eval_envs)
         result = self._evaluator.evaluate(self.model, goals, deterministic=True)

@@ -102,6 +102,26 @@ class EvalResult:
         return [a[:n] for a, n in zip(self.actions_nmr, self.length_mr)]
 
 
+def concat_results(parts: Sequence[EvalResult]) -> EvalResult:
+    """One :class:`EvalResult` of the goals of ``parts``, in their order (the parts of one
+    evaluation flown by several processes: the same reward type, delta and n_r)."""
+    if not parts:
+        raise ValueError("no evaluation results to join")
+    first = parts[0]
+    if any((p.reward_type, p.delta, p.n_r) != (first.reward_type, first.delta, first.n_r) for p in parts):
+        raise ValueError("the parts come from evaluations of different reward types, deltas or n_r")
+    if len(parts) == 1:
+        return first
+    arrays = ("goals", "success_nmr", "success_mr", "length_nmr", "length_mr", "achieved_nmr", "achieved_mr",
+              "final_distance_nmr")  # fmt: skip
+    actions = None if any(p.actions_nmr is None for p in parts) else [a for p in parts for a in p.actions_nmr]
+    return EvalResult(
+        reward_type=first.reward_type, delta=first.delta, n_r=first.n_r,
+        reason_nmr=[r for p in parts for r in p.reason_nmr], reason_mr=[r for p in parts for r in p.reason_mr],
+        actions_nmr=actions, **{name: np.concatenate([getattr(p, name) for p in parts]) for name in arrays},
+    )
+
+
 def _as_policy(policy_or_model: BasePolicy | BaseAlgorithm) -> BasePolicy:
     if isinstance(policy_or_model, BaseAlgorithm):
         return policy_or_model.policy

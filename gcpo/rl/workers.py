@@ -58,6 +58,7 @@ class _Block:
 
         self.envs = [_training_env(dict(env_kwargs)) for _ in range(n)]
         self.held = [False] * n  # an env whose next goal comes from the parent: not reset here when done
+        self._evaluator: tuple[Any, Any] | None = None  # (its kwargs, a GoalEvaluator): see _evaluate
 
     def spaces(self) -> tuple:
         return self.envs[0].observation_space, self.envs[0].action_space
@@ -82,6 +83,8 @@ class _Block:
         if cmd == "env_method":
             name, args, kwargs, idx = arg
             return [getattr(envs[k], name)(*args, **kwargs) for k in idx]
+        if cmd == "evaluate":  # arg: (policy or torch.save bytes of it, goals, env kwargs, n envs)
+            return self._evaluate(*arg)
         if cmd == "is_wrapped":
             from stable_baselines3.common import env_util
 
@@ -89,15 +92,39 @@ class _Block:
             return [env_util.is_wrapped(envs[k], cls) for k in idx]
         raise ValueError(f"unknown command {cmd!r}")
 
+    def _evaluate(self, policy: Any, goals: np.ndarray, env_kwargs: Mapping[str, Any], n_envs: int) -> Any:
+        """Fly ``goals`` deterministically with ``policy`` (sent as bytes to a worker) on this
+        block's evaluation envs (built at the first call, rebuilt if the kwargs change)."""
+        import io
+
+        import torch as th
+
+        from gcpo.rl.evaluation import GoalEvaluator  # (a worker imports it at its first evaluation)
+
+        if isinstance(policy, bytes):
+            saved = th.load(io.BytesIO(policy), weights_only=False)
+            policy = saved["cls"](**saved["data"])
+            policy.load_state_dict(saved["state_dict"], strict=True)
+        key = (repr(sorted(dict(env_kwargs).items())), int(n_envs))
+        if self._evaluator is None or self._evaluator[0] != key:
+            self._evaluator = (key, GoalEvaluator(env_kwargs=env_kwargs, n_envs=int(n_envs)))
+        return self._evaluator[1].evaluate(policy, goals, deterministic=True)
+
     def close(self) -> None:
         for env in self.envs:
             env.close()
+        if self._evaluator is not None:
+            for env in self._evaluator[1].envs:
+                env.close()
 
 
 def _worker(conn: Connection, env_kwargs: dict[str, Any], n: int) -> None:
     """A worker process's loop: build its block of ``n`` envs, answer one command at a time until ``close``."""
     block = None
     try:
+        import torch as th
+
+        th.set_num_threads(1)  # its evaluations' policy forward (the training process's own count: 1)
         block = _Block(env_kwargs, n)
         conn.send(("ok", block.spaces()))
         while True:
@@ -182,6 +209,11 @@ def _step(envs: list, held: list[bool], actions: np.ndarray) -> tuple:
         obs[k] = o
         infos.append(info)
     return obs, rews, dones, infos, resets, pending
+
+
+def _no_schedule(_: float) -> float:
+    """The learning-rate schedule of a policy rebuilt in a worker to be evaluated (never trained)."""
+    return 0.0
 
 
 # ---------------------------------------------------------------------------- the vec env
@@ -273,6 +305,31 @@ class WorkerVecEnv(VecEnv):
         if source is None or (options and "goal" in options):
             return options or None
         return dict(options or {}, goal=source(None))
+
+    # ------------------------------------------------------------------ evaluations
+    def evaluate_goals(self, policy: Any, goals: np.ndarray, *, env_kwargs: Mapping[str, Any], n_envs: int) -> Any:
+        """:meth:`gcpo.rl.evaluation.GoalEvaluator.evaluate` of ``policy`` (deterministic) on
+        ``goals``, the goals split into consecutive parts flown side by side by this process and
+        the workers, each on ``n_envs`` evaluation envs of ``env_kwargs``. The same
+        :class:`~gcpo.rl.evaluation.EvalResult`, bit for bit, as one evaluator flying them all: a
+        goal's episode depends on its goal and the policy only, and the evaluator's forward
+        passes are in blocks of a fixed size (tested)."""
+        import io
+
+        import torch as th
+
+        from gcpo.rl.evaluation import concat_results
+
+        goals = np.asarray(goals, dtype=np.float64).reshape(-1, 3)
+        parts = np.array_split(goals, min(self.n_workers, max(1, len(goals))))
+        buf = io.BytesIO()  # the policy as SB3's policy.save writes it (its class, kwargs, weights), for the workers
+        data = dict(policy._get_constructor_parameters(), lr_schedule=_no_schedule)  # no bound method of it
+        th.save({"cls": type(policy), "data": data, "state_dict": policy.state_dict()}, buf)
+        sent = buf.getvalue()
+        args: list[Any] = [(policy if w == 0 else sent, part, dict(env_kwargs), int(n_envs))
+                           for w, part in enumerate(parts)]  # fmt: skip
+        args += [None] * (self.n_workers - len(args))
+        return concat_results([a for a in self._call("evaluate", args) if a is not None])
 
     # ------------------------------------------------------------------ VecEnv
     def reset(self) -> VecEnvObs:

@@ -124,3 +124,20 @@ def test_a_demonstrator_flies_each_goal_as_its_demonstration_rollout(name):
     assert res.success_nmr.any()  # some goals succeed (the energy PID nearly all), so lengths were compared on both
     alone = evaluate_policy_on_goals(actor, goals, env_kwargs=kw, n_envs=1)
     assert np.array_equal(alone.length_nmr, res.length_nmr) and np.array_equal(alone.success_nmr, res.success_nmr)
+
+
+def test_results_of_parts_join_in_order_and_refuse_mixed_evaluations(bc_policy, env_kwargs, goals):
+    from gcpo.rl.evaluation import concat_results
+
+    whole = evaluate_policy_on_goals(bc_policy, goals, env_kwargs=env_kwargs, n_envs=3, record_actions=True)
+    parts = [evaluate_policy_on_goals(bc_policy, g, env_kwargs=env_kwargs, n_envs=3, record_actions=True)
+             for g in (goals[:2], goals[2:])]  # fmt: skip
+    joined = concat_results(parts)
+    for f in ("goals", "success_nmr", "length_mr", "achieved_mr", "final_distance_nmr", "reason_nmr"):
+        assert np.array_equal(np.asarray(getattr(joined, f)), np.asarray(getattr(whole, f))), f
+    assert all(np.array_equal(a, b) for a, b in zip(joined.actions_nmr, whole.actions_nmr))
+    mr = evaluate_policy_on_goals(bc_policy, goals[:1], env_kwargs={**env_kwargs, "reward_type": "MR"}, n_envs=1)
+    with pytest.raises(ValueError, match="different reward types"):
+        concat_results([parts[0], mr])
+    with pytest.raises(ValueError, match="no evaluation results"):
+        concat_results([])

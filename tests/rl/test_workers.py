@@ -177,3 +177,43 @@ def test_local_jobs_may_start_env_workers():
 
     one, two = run_jobs(_vec_env_job, [{"n_workers": 1}, {"n_workers": 2}], n_workers=2)
     assert one == two
+
+
+@pytest.mark.slow
+def test_the_workers_fly_an_evaluation_in_parts_with_the_same_results():
+    """The curriculum's evaluation split over the training's env workers (each flies a part of
+    the goals on its own evaluation envs) gives the evaluator's results bit for bit: every field,
+    in goal order, for 2 and 3 workers and fewer goals than workers."""
+    from gymnasium import spaces
+
+    from gcpo.envs import N_FEATURES
+    from gcpo.envs.props import ACTION_HIGH, ACTION_LOW
+    from gcpo.rl.evaluation import GoalEvaluator
+    from gcpo.rl.policies import make_policy_kwargs
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    th.manual_seed(0)
+    policy = ActorCriticPolicy(spaces.Box(-np.inf, np.inf, (N_FEATURES,), np.float32),
+                               spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32), lambda _: 1e-3,
+                               **make_policy_kwargs())  # fmt: skip
+    with th.no_grad():
+        for p in policy.parameters():
+            p.mul_(3.0)  # actions far from zero: rounding differences would show
+    kw = {"goal_space": "hard", "reward_type": "NMR", "max_episode_steps": 60}
+    goals = get_goal_space("hard").sample(np.random.default_rng(4), 11)
+    ref = GoalEvaluator(env_kwargs=kw, n_envs=8).evaluate(policy, goals, deterministic=True)
+    fields = ("goals", "success_nmr", "success_mr", "length_nmr", "length_mr", "achieved_nmr", "achieved_mr",
+              "final_distance_nmr", "reason_nmr", "reason_mr")  # fmt: skip
+    for workers in (2, 3):
+        venv = make_vec_env(env_kwargs=SHORT, n_envs=4, seed=1, n_workers=workers)
+        try:
+            base = base_vec_env(venv)
+            for g in (goals, goals[:2]):
+                got = base.evaluate_goals(policy, g, env_kwargs=kw, n_envs=3)
+                want = ref if len(g) == len(goals) else GoalEvaluator(env_kwargs=kw, n_envs=8).evaluate(
+                    policy, g, deterministic=True)
+                for f in fields:
+                    assert np.array_equal(np.asarray(getattr(got, f)), np.asarray(getattr(want, f))), (workers, f)
+        finally:
+            venv.close()
+    assert ref.success_nmr.dtype == bool and len(ref.reason_nmr) == len(goals)
