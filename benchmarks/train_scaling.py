@@ -10,11 +10,15 @@ workers' start-up is left out of the timed part (it is reported on its own). ``-
 adds, in the same alternation, runs of 2 workers whose update stays on one thread (how a
 training used its cores before the update was threaded), to show what the threads give.
 
-The same run measures the vec env alone (random actions, no learner) with 1 worker, and times
-the update inside the 1-worker runs: the share of a 1-worker training step that more cores can
-shrink is the envs' share (train rate / env rate) plus the update's (update time / run time),
-``f``; the rest (the rollouts' policy forward, SB3's bookkeeping, the curriculum) stays on one
-core (Amdahl: ``s(w) = 1 / ((1 - f) + f / w)``).
+The same run measures the vec env alone (random actions, no learner) with 1 and more workers,
+and times the parts of the 1-worker runs: the share of a 1-worker training step that more cores
+can shrink, ``f``, is the time in the vec env's steps, the PPO update and the curriculum's
+evaluation rounds (all three split over the workers); the rest (the rollouts' policy forward,
+SB3's bookkeeping, the curriculum's mixture fits) stays on one core (Amdahl:
+``s(w) = 1 / ((1 - f) + f / w)``). It also measures how fast a process steps an env while a
+second one does on the other core, against alone (``two_process_contention``): with Amdahl's
+bound, the most two workers could give if every split part split perfectly and pipes cost
+nothing.
 
 The projection takes the measured rates of this run and the stage figures of the committed
 default run (``metrics/``) and states its assumptions in the record. Prints JSON (also written
@@ -38,10 +42,11 @@ import record
 REPO = Path(__file__).resolve().parents[1]
 
 
-def train_rate(workers: int, steps: int, seed: int, *, update_threads: int | None = None) -> tuple[float, float, float]:
-    """(steps/s of ``learn``, seconds to build the model and start its workers, the share of
-    ``learn``'s time spent in the PPO update); the update on ``update_threads`` threads (default:
-    ``workers``, as the training stages run it)."""
+def train_rate(workers: int, steps: int, seed: int, *, update_threads: int | None = None) -> tuple[float, float, dict]:
+    """(steps/s of ``learn``, seconds to build the model and start its workers, the shares of
+    ``learn``'s time spent in the PPO update, in the vec env's steps and in the curriculum's
+    evaluation rounds); the update on ``update_threads`` threads (default: ``workers``, as the
+    training stages run it)."""
     import torch
 
     from gcpo.config import EnvParams, TrainParams, load_section
@@ -62,22 +67,26 @@ def train_rate(workers: int, steps: int, seed: int, *, update_threads: int | Non
     if update_threads is not None:
         model.update_threads = update_threads
     start = time.perf_counter() - t0
-    update_s = [0.0]
-    inner = model.train
+    spent = {"update": 0.0, "env": 0.0, "evaluation": 0.0}
 
-    def timed_train() -> None:
-        t = time.perf_counter()
-        try:
-            inner()
-        finally:
-            update_s[0] += time.perf_counter() - t
+    def timed(part: str, fn):
+        def run(*a, **k):
+            t = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[part] += time.perf_counter() - t
 
-    model.train = timed_train  # type: ignore[method-assign]
+        return run
+
+    model.train = timed("update", model.train)  # type: ignore[method-assign]
+    model.env.step = timed("env", model.env.step)  # type: ignore[method-assign]
+    cb._evaluate = timed("evaluation", cb._evaluate)  # type: ignore[method-assign]
     try:
         t0 = time.perf_counter()
         model.learn(total_timesteps=steps, callback=[cb])
         wall = time.perf_counter() - t0
-        return model.num_timesteps / wall, start, update_s[0] / wall
+        return model.num_timesteps / wall, start, {k: v / wall for k, v in spent.items()}
     finally:
         model.env.close()
 
@@ -103,6 +112,35 @@ def env_rate(workers: int, seconds: float, n_envs: int = 16) -> float:
         return n * n_envs / (time.perf_counter() - t0)
     finally:
         venv.close()
+
+
+def _single_env_rate(seconds: float, seed: int, queue) -> None:
+    from env_throughput import env_rate as one_env_rate
+
+    queue.put(one_env_rate(seconds, seed=seed)[0])
+
+
+def contention(seconds: float) -> float:
+    """How fast one env steps while another process steps its own on the other core, against
+    alone (each in a fresh process): what the cores, caches and memory of this machine leave a
+    process when every core is busy, the ceiling of any split of the work over two processes."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+
+    def run(n: int) -> list[float]:
+        procs = [ctx.Process(target=_single_env_rate, args=(seconds, i, q)) for i in range(n)]
+        for p in procs:
+            p.start()
+        rates = [q.get() for _ in procs]
+        for p in procs:
+            p.join()
+        return rates
+
+    alone = run(1)[0]
+    together = run(2)
+    return sum(together) / len(together) / alone
 
 
 def amdahl(f: float, w: float) -> float:
@@ -200,7 +238,7 @@ def project(r1: float, f: float, eff2: float) -> dict:
     out["assumptions"] = [
         "every core is as fast as one of this machine's; a training of w env workers (its update on w threads) "
         "runs at r1 * amdahl(f, w) * (measured 2-worker speed-up / amdahl(f, 2)), w capped at n_envs (one env "
-        "per worker), f the envs' and the update's share of a 1-worker step",
+        "per worker), f the share of a 1-worker step in the env steps, the update and the evaluation rounds",
         "one training runs on one node; the seeds of a stage run side by side (on a cluster: spread over the nodes "
         "by the ray backend), the three training variants and the stages run one after another (dvc repro)",
         "the per-step cost of KL-PPO does not change with n_envs / n_steps / batch size (the paper profile's "
@@ -239,23 +277,28 @@ def main(argv: list[str] | None = None) -> int:
     label = {a: str(a[0]) if a[1] is None else f"{a[0]}_serial_update" for a in arms}
     rates: dict[tuple, list[float]] = {a: [] for a in arms}
     starts: dict[tuple, list[float]] = {a: [] for a in arms}
-    update_share: list[float] = []
+    shares: list[dict] = []
     for r in range(args.repeats):
         for a in arms:
-            rate, start, upd = train_rate(a[0], args.steps, seed=r, update_threads=a[1])
+            rate, start, share = train_rate(a[0], args.steps, seed=r, update_threads=a[1])
             rates[a].append(rate)
             starts[a].append(start)
             if a == (1, None):
-                update_share.append(upd)
-            print(f"{label[a]} worker(s), run {r}: {rate:.0f} steps/s (start-up {start:.1f} s, update "
-                  f"{100 * upd:.0f} % of the run)", file=sys.stderr, flush=True)
+                shares.append(share)
+            print(f"{label[a]} worker(s), run {r}: {rate:.0f} steps/s (start-up {start:.1f} s; of the run: update "
+                  f"{100 * share['update']:.0f} %, env steps {100 * share['env']:.0f} %, evaluations "
+                  f"{100 * share['evaluation']:.0f} %)", file=sys.stderr, flush=True)
     env1 = env_rate(1, args.env_seconds)
     env_w = {w: env_rate(w, args.env_seconds) for w in args.workers if w != 1}
+    busy = contention(args.env_seconds)
     mean = {a: sum(v) / len(v) for a, v in rates.items()}
     base = mean[(1, None)]
     env_share = min(0.999, base / env1)
-    upd_share = sum(update_share) / len(update_share)
-    f = min(0.999, env_share + upd_share)
+    upd_share = sum(x["update"] for x in shares) / len(shares)
+    eval_share = sum(x["evaluation"] for x in shares) / len(shares)
+    step_share = sum(x["env"] for x in shares) / len(shares)
+    parallel = min(0.999, step_share + upd_share + eval_share)  # all that workers and threads split
+    f = parallel
     speedup = {a: mean[a] / base for a in arms}
     w2 = 2 if 2 in args.workers else max(args.workers)
     eff2 = speedup[(w2, None)] / amdahl(f, w2) if w2 != 1 else 1.0
@@ -270,6 +313,16 @@ def main(argv: list[str] | None = None) -> int:
         "env_share": round(env_share, 3),
         "update_share_1_worker": round(upd_share, 3),
         "parallel_share_f": round(f, 3),
+        "shares_1_worker": {"env_steps": round(step_share, 3), "update": round(upd_share, 3),
+                            "evaluations": round(eval_share, 3), "serial_rest": round(1 - parallel, 3)},
+        "two_process_contention": round(busy, 3),
+        "two_worker_bound": {
+            "amdahl_all_split": round(amdahl(parallel, 2), 3),
+            "with_contention": round(amdahl(parallel, 2) * busy, 3),
+            "assumes": "the env steps, the update and the evaluation rounds split perfectly over 2 cores, "
+                       "no pipe costs; the rollouts' policy forward and SB3's bookkeeping (serial_rest) on one; "
+                       "with_contention: every process at two_process_contention of its speed alone",
+        },
         "amdahl_speedup": {str(w): round(amdahl(f, w), 3) for w in (2, 4, 8, 16)},
         "projection": project(base, f, eff2),
     }

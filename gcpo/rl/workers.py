@@ -5,7 +5,10 @@ SB3's ``SubprocVecEnv`` keeps one env per process and pays a pipe round trip per
 :class:`WorkerVecEnv` splits the ``n_envs`` envs into ``n_workers`` blocks of consecutive envs:
 this process steps the first block itself while ``n_workers - 1`` worker processes step the
 others, each answering once per step. One training thus fills ``n_workers`` cores during its
-rollouts; the learner (policy forward, PPO update) stays in this process.
+rollouts; the learner stays in this process: the policy forward on one core, the PPO update on
+``n_workers`` torch threads while the workers wait (``KLRegularizedPPO.update_threads``, set by
+:func:`gcpo.pipeline.models.build_kl_ppo`). The curriculum's evaluation rounds are flown by all
+of the processes, a consecutive part of the goals each (:meth:`WorkerVecEnv.evaluate_goals`).
 
 Why the results are the same as :class:`gcpo.rl.policies.InfoCopyDummyVecEnv`'s, bit for bit,
 for any number of workers:
