@@ -3,14 +3,16 @@
 # n_steps 2048 / 64 envs with gSDE exploration for 2e8 steps, 5 seeds.
 #     cp profiles/paper.yaml params.yaml && dvc repro
 # What it needs (benchmarks/train_scaling.py projects it from per-core rates measured on a 2-core
-# machine; docs/benchmarks.md lists the figures and the assumptions): about 132 hours (5.5 days)
-# on 2 cores; about 37 hours on one 64-core machine (compute.env_workers 0: the 5 seeds of a
-# training stage get 12 env workers each, 60 cores); about 36 hours on four 64-core machines as a
+# machine; docs/benchmarks.md lists the figures and the assumptions): about 113 hours (4.7 days)
+# on 2 cores; about 27 hours on one 64-core machine (compute.env_workers 0: the 5 seeds of a
+# training stage get 12 env workers each, 60 cores); about 26 hours on four 64-core machines as a
 # Ray cluster (compute.backend ray, address auto, cpus_per_task 16; the repository on a shared
-# filesystem). Each seed's 2e8-step training is bound by its learner (the policy forward and the
-# PPO update run on one core, about 55 % of a step), so more nodes shorten the grid rollouts and
-# BC but not the trainings (3 variants x 2e8 steps, about 7 hours each at 12 env workers, 11 at 1); a
-# cluster pays off by running experiments side by side (README, "Many experiments").
+# filesystem). A seed's training splits its env steps, its PPO update (on as many threads) and its
+# curriculum's evaluation rounds over its env workers; the rollouts' policy forward and SB3's
+# bookkeeping stay on one core (about 11 % of a 1-worker step), so a 2e8-step training takes about
+# 3 hours at 12 env workers and 7 at 1 (3 variants, one after another). More nodes shorten the grid
+# rollouts and BC, not the trainings: a cluster pays off by running experiments side by side
+# (README, "Many experiments").
 seeds:
 - 0
 - 1
