@@ -38,6 +38,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import record
+from train_profile import _Timer
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -67,26 +68,15 @@ def train_rate(workers: int, steps: int, seed: int, *, update_threads: int | Non
     if update_threads is not None:
         model.update_threads = update_threads
     start = time.perf_counter() - t0
-    spent = {"update": 0.0, "env": 0.0, "evaluation": 0.0}
-
-    def timed(part: str, fn):
-        def run(*a, **k):
-            t = time.perf_counter()
-            try:
-                return fn(*a, **k)
-            finally:
-                spent[part] += time.perf_counter() - t
-
-        return run
-
-    model.train = timed("update", model.train)  # type: ignore[method-assign]
-    model.env.step = timed("env", model.env.step)  # type: ignore[method-assign]
-    cb._evaluate = timed("evaluation", cb._evaluate)  # type: ignore[method-assign]
+    timers = {k: _Timer() for k in ("update", "env", "evaluation")}
+    model.train = timers["update"].wrap(model.train)  # type: ignore[method-assign]
+    model.env.step = timers["env"].wrap(model.env.step)  # type: ignore[method-assign]
+    cb._evaluate = timers["evaluation"].wrap(cb._evaluate)  # type: ignore[method-assign]
     try:
         t0 = time.perf_counter()
         model.learn(total_timesteps=steps, callback=[cb])
         wall = time.perf_counter() - t0
-        return model.num_timesteps / wall, start, {k: v / wall for k, v in spent.items()}
+        return model.num_timesteps / wall, start, {k: t.s / wall for k, t in timers.items()}
     finally:
         model.env.close()
 
@@ -160,8 +150,8 @@ def _params(path: str) -> dict:
 
 def project(r1: float, f: float, eff2: float) -> dict:
     """Hours of the default pipeline and of the paper profile on 2 cores, one 64-core machine and
-    four of them, from this run's training rate ``r1`` (1 worker), parallel share ``f`` (envs and
-    update) and the measured 2-worker efficiency ``eff2`` (measured speed-up / Amdahl's), and the
+    four of them, from this run's training rate ``r1`` (1 worker), parallel share ``f`` (env
+    steps, update, evaluations) and the measured 2-worker efficiency ``eff2`` (measured speed-up / Amdahl's), and the
     committed default run's stage figures."""
     collect = _load("metrics/collect_demos.json")
     refine = _load("metrics/refine_demos.json")
@@ -297,8 +287,7 @@ def main(argv: list[str] | None = None) -> int:
     upd_share = sum(x["update"] for x in shares) / len(shares)
     eval_share = sum(x["evaluation"] for x in shares) / len(shares)
     step_share = sum(x["env"] for x in shares) / len(shares)
-    parallel = min(0.999, step_share + upd_share + eval_share)  # all that workers and threads split
-    f = parallel
+    f = min(0.999, step_share + upd_share + eval_share)  # all that workers and threads split
     speedup = {a: mean[a] / base for a in arms}
     w2 = 2 if 2 in args.workers else max(args.workers)
     eff2 = speedup[(w2, None)] / amdahl(f, w2) if w2 != 1 else 1.0
@@ -314,11 +303,11 @@ def main(argv: list[str] | None = None) -> int:
         "update_share_1_worker": round(upd_share, 3),
         "parallel_share_f": round(f, 3),
         "shares_1_worker": {"env_steps": round(step_share, 3), "update": round(upd_share, 3),
-                            "evaluations": round(eval_share, 3), "serial_rest": round(1 - parallel, 3)},
+                            "evaluations": round(eval_share, 3), "serial_rest": round(1 - f, 3)},
         "two_process_contention": round(busy, 3),
         "two_worker_bound": {
-            "amdahl_all_split": round(amdahl(parallel, 2), 3),
-            "with_contention": round(amdahl(parallel, 2) * busy, 3),
+            "amdahl_all_split": round(amdahl(f, 2), 3),
+            "with_contention": round(amdahl(f, 2) * busy, 3),
             "assumes": "the env steps, the update and the evaluation rounds split perfectly over 2 cores, "
                        "no pipe costs; the rollouts' policy forward and SB3's bookkeeping (serial_rest) on one; "
                        "with_contention: every process at two_process_contention of its speed alone",
