@@ -255,9 +255,11 @@ class KLRegularizedPPO(PPO):
         # a placeholder reference (KL 0 at the start); also what `load` restores the saved one into
         self.reference_policy = frozen_copy(self.policy, device=self.device)  # type: ignore[assignment]
         self.last_kl_ref = float("nan")
+        self.last_rollout_forward: Any = None  # the forward of the last rollout (a BlockForward with env workers)
 
     def _excluded_save_params(self) -> List[str]:
-        return [*super()._excluded_save_params(), "update_threads"]  # where it ran, not what it computed
+        # where it ran, not what it computed
+        return [*super()._excluded_save_params(), "update_threads", "last_rollout_forward"]
 
     def _get_torch_save_params(self) -> Tuple[List[str], List[str]]:
         state_dicts, torch_vars = super()._get_torch_save_params()
@@ -374,12 +376,19 @@ class KLRegularizedPPO(PPO):
     def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps: int) -> bool:  # type: ignore[override]
         """SB3's ``collect_rollouts``, with the policy's forward pass done by
         :func:`gcpo.rl.policies.rollout_forward` where that is exact (the same actions, values,
-        log-probabilities and random numbers, in less time); SB3's own otherwise."""
-        from gcpo.rl.policies import rollout_forward
+        log-probabilities and random numbers, in less time), and in the env workers' blocks for a
+        :class:`gcpo.rl.workers.WorkerVecEnv` where that is exact too
+        (:class:`gcpo.rl.workers.BlockForward`); SB3's own otherwise."""
+        from gcpo.rl.policies import base_vec_env, rollout_forward
+        from gcpo.rl.workers import WorkerVecEnv
 
         fast = rollout_forward(self.policy)
         if fast is None:
             return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        base = base_vec_env(env)
+        if isinstance(base, WorkerVecEnv):
+            fast = base.rollout_forward(self.policy, fast)
+        self.last_rollout_forward = fast
         self.policy.forward = fast  # type: ignore[method-assign]  # an instance attribute: module calls use it
         try:
             return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)

@@ -32,6 +32,7 @@ threads) and stop when the vec env is closed or garbage-collected.
 
 from __future__ import annotations
 
+import io
 import multiprocessing as mp
 import time
 from multiprocessing.connection import Connection
@@ -62,6 +63,7 @@ class _Block:
         self.envs = [_training_env(dict(env_kwargs)) for _ in range(n)]
         self.held = [False] * n  # an env whose next goal comes from the parent: not reset here when done
         self._evaluator: tuple[Any, Any] | None = None  # (its kwargs, a GoalEvaluator): see _evaluate
+        self._actor: dict[str, Any] | None = None  # the rollout policy the parent sent: see set_policy
 
     def spaces(self) -> tuple:
         return self.envs[0].observation_space, self.envs[0].action_space
@@ -88,6 +90,8 @@ class _Block:
             return [getattr(envs[k], name)(*args, **kwargs) for k in idx]
         if cmd == "evaluate":  # arg: (policy or torch.save bytes of it, goals, env kwargs, n envs)
             return self._evaluate(*arg)
+        if cmd == "policy":  # arg: policy_bytes(...) of the rollout policy, with this block's gSDE noise
+            return self.set_policy(arg)
         if cmd == "is_wrapped":
             from stable_baselines3.common import env_util
 
@@ -98,20 +102,48 @@ class _Block:
     def _evaluate(self, policy: Any, goals: np.ndarray, env_kwargs: Mapping[str, Any], n_envs: int) -> Any:
         """Fly ``goals`` deterministically with ``policy`` (sent as bytes to a worker) on this
         block's evaluation envs (built at the first call, rebuilt if the kwargs change)."""
-        import io
-
-        import torch as th
-
         from gcpo.rl.evaluation import GoalEvaluator  # (a worker imports it at its first evaluation)
 
         if isinstance(policy, bytes):
-            saved = th.load(io.BytesIO(policy), weights_only=False)
-            policy = saved["cls"](**saved["data"])
-            policy.load_state_dict(saved["state_dict"], strict=True)
+            policy = _policy_from_bytes(policy)[0]
         key = (repr(sorted(dict(env_kwargs).items())), int(n_envs))
         if self._evaluator is None or self._evaluator[0] != key:
             self._evaluator = (key, GoalEvaluator(env_kwargs=env_kwargs, n_envs=int(n_envs)))
         return self._evaluator[1].evaluate(policy, goals, deterministic=True)
+
+    def set_policy(self, payload: bytes) -> None:
+        """Keep the rollout policy of :class:`BlockForward` (its weights, this block's rows of gSDE's
+        exploration matrices, the action bounds); built once, its weights loaded at every call."""
+        import torch as th
+
+        from gcpo.rl.policies import rollout_forward
+
+        saved = th.load(io.BytesIO(payload), weights_only=False)
+        if self._actor is None or self._actor["key"] != saved["key"]:
+            policy = _policy_from_bytes(payload, saved)[0]
+            fast = rollout_forward(policy)
+            if fast is None:
+                raise ValueError(f"{type(policy).__name__} has no exact rollout forward (gcpo.rl.policies.rollout_forward)")
+            self._actor = {"key": saved["key"], "policy": policy, "forward": fast}
+        else:
+            self._actor["policy"].load_state_dict(saved["state_dict"], strict=True)
+        dist = self._actor["policy"].action_dist
+        dist.exploration_mat, dist.exploration_matrices = saved["noise"]
+        self._actor["bounds"] = saved["bounds"]
+
+    def act(self, obs: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+        """The rollout policy's actions, values and log-probabilities at this block's ``obs`` (as
+        ``policy.forward``), and the actions clipped to the action bounds (as SB3's
+        ``collect_rollouts`` clips them before stepping)."""
+        import torch as th
+
+        if self._actor is None:
+            raise RuntimeError("act before the rollout policy was sent")
+        with th.no_grad():
+            actions, values, log_probs = self._actor["forward"](th.as_tensor(obs))
+        actions_np = actions.numpy()
+        low, high = self._actor["bounds"]
+        return (actions_np, values.numpy(), log_probs.numpy()), np.clip(actions_np, low, high)
 
     def close(self) -> None:
         for env in self.envs:
@@ -135,6 +167,11 @@ def _worker(conn: Connection, env_kwargs: dict[str, Any], n: int) -> None:
             cmd, arg = conn.recv()
             if cmd == "close":
                 break
+            if cmd == "act":  # two answers: the forward's, then the step's with its clipped actions
+                result, clipped = block.act(arg)
+                conn.send(("ok", result))
+                conn.send(("ok", block.handle("step", clipped)))
+                continue
             conn.send(("ok", block.handle(cmd, arg)))
     except (EOFError, KeyboardInterrupt):
         pass
@@ -215,8 +252,31 @@ def _step(envs: list, held: list[bool], actions: np.ndarray) -> tuple:
 
 
 def _no_schedule(_: float) -> float:
-    """The learning-rate schedule of a policy rebuilt in a worker to be evaluated (never trained)."""
+    """The learning-rate schedule of a policy rebuilt in a worker (never trained there)."""
     return 0.0
+
+
+def policy_bytes(policy: Any, **extra: Any) -> bytes:
+    """``policy`` as SB3's ``policy.save`` writes it (its class, constructor kwargs and weights,
+    with :func:`_no_schedule` for its learning-rate schedule: no bound method of it), plus
+    ``extra``, as ``torch.save`` bytes for a worker."""
+    import torch as th
+
+    data = dict(policy._get_constructor_parameters(), lr_schedule=_no_schedule)
+    buf = io.BytesIO()
+    th.save({"cls": type(policy), "data": data, "state_dict": policy.state_dict(), **extra}, buf)
+    return buf.getvalue()
+
+
+def _policy_from_bytes(payload: bytes, saved: Any = None) -> tuple[Any, dict[str, Any]]:
+    """The policy :func:`policy_bytes` wrote (strict ``load_state_dict``), and the saved dict."""
+    import torch as th
+
+    if saved is None:
+        saved = th.load(io.BytesIO(payload), weights_only=False)
+    policy = saved["cls"](**saved["data"])
+    policy.load_state_dict(saved["state_dict"], strict=True)
+    return policy, saved
 
 
 # ---------------------------------------------------------------------------- the vec env
@@ -246,6 +306,7 @@ class WorkerVecEnv(VecEnv):
         self._conns.insert(0, _LocalConn(env_kwargs, len(self.blocks[0])))
         spaces = [self._answer(w) for w in range(len(self._conns))][0]
         self._sources: list[GoalSource | None] = [None] * int(n_envs)
+        self._armed: list[np.ndarray | None] = [None] * len(self._conns)  # a worker's actions it steps already (act)
         super().__init__(int(n_envs), *spaces)
 
     @property
@@ -317,22 +378,48 @@ class WorkerVecEnv(VecEnv):
         :class:`~gcpo.rl.evaluation.EvalResult`, bit for bit, as one evaluator flying them all: a
         goal's episode depends on its goal and the policy only, and the evaluator's forward
         passes are in blocks of a fixed size (tested)."""
-        import io
-
-        import torch as th
-
         from gcpo.rl.evaluation import concat_results
 
         goals = np.asarray(goals, dtype=np.float64).reshape(-1, 3)
         parts = np.array_split(goals, min(self.n_workers, max(1, len(goals))))
-        buf = io.BytesIO()  # the policy as SB3's policy.save writes it (its class, kwargs, weights), for the workers
-        data = dict(policy._get_constructor_parameters(), lr_schedule=_no_schedule)  # no bound method of it
-        th.save({"cls": type(policy), "data": data, "state_dict": policy.state_dict()}, buf)
-        sent = buf.getvalue()
+        sent = policy_bytes(policy)
         args: list[Any] = [(policy if w == 0 else sent, part, dict(env_kwargs), int(n_envs))
                            for w, part in enumerate(parts)]  # fmt: skip
         args += [None] * (self.n_workers - len(args))
         return concat_results([a for a in self._call("evaluate", args) if a is not None])
+
+    # ------------------------------------------------------------------ rollout forward in the workers
+    def rollout_forward(self, policy: Any, fast: Callable[..., Any]) -> Callable[..., Any]:
+        """A ``policy.forward`` for one of SB3's ``collect_rollouts`` on this vec env: each worker
+        runs the forward pass of its own block of envs and steps them at once
+        (:class:`BlockForward`), where that gives the bytes of ``fast`` (the whole batch at once,
+        :func:`gcpo.rl.policies.rollout_forward`); ``fast`` itself otherwise."""
+        from stable_baselines3.common.distributions import StateDependentNoiseDistribution
+
+        if self.n_workers < 2 or type(policy.action_dist) is not StateDependentNoiseDistribution:
+            return fast  # diagonal noise draws its random numbers at every step: here, in env order
+        return BlockForward(self, policy, fast)
+
+    def set_rollout_policy(self, payloads: Sequence[bytes]) -> None:
+        """Send each worker (from the second block on) its :meth:`_Block.set_policy` payload."""
+        self._call("policy", [None, *payloads])
+
+    def act_async(self, obs: Sequence[np.ndarray]) -> None:
+        """Ask each worker for the forward pass at ``obs[w]``, its block's observations; it then
+        steps its envs with those actions clipped, and :meth:`step_async` checks they are the ones given."""
+        for w in range(1, self.n_workers):
+            self._send(w, "act", obs[w])
+            self._armed[w] = np.empty(0)  # the answer to act_wait fills it
+
+    def act_wait(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The workers' ``(actions, values, log_probs)`` (from the second block on)."""
+        out = []
+        for w in range(1, self.n_workers):
+            result = self._answer(w)
+            low, high = self.action_space.low, self.action_space.high
+            self._armed[w] = np.clip(result[0], low, high)
+            out.append(result)
+        return out
 
     # ------------------------------------------------------------------ VecEnv
     def reset(self) -> VecEnvObs:
@@ -352,7 +439,12 @@ class WorkerVecEnv(VecEnv):
     def step_async(self, actions: np.ndarray) -> None:
         actions = np.asarray(actions)
         for w, b in enumerate(self.blocks):  # the answers are read by step_wait
-            self._send(w, "step", actions[b[0] : b[-1] + 1])
+            mine = actions[b[0] : b[-1] + 1]
+            armed, self._armed[w] = self._armed[w], None
+            if armed is None:
+                self._send(w, "step", mine)
+            elif not np.array_equal(armed, mine):  # it steps them already (act_async)
+                raise RuntimeError(f"env worker {w} steps the actions of its forward pass, not the ones given to step")
 
     def step_wait(self) -> VecEnvStepReturn:
         answers = [self._answer(w) for w in range(self.n_workers)]
@@ -423,3 +515,78 @@ class WorkerVecEnv(VecEnv):
 
     def _get_indices(self, indices: VecEnvIndices) -> Iterable[int]:
         return list(super()._get_indices(indices))
+
+
+class BlockForward:
+    """``policy.forward`` in the blocks of a :class:`WorkerVecEnv`, for one ``collect_rollouts``:
+    this process runs the forward pass of its own block while each worker runs its block's and
+    steps its envs at once, instead of one pass over the whole batch here while the workers wait.
+
+    Exact, or not used: a forward pass's rows do not depend on each other, but a matrix product
+    over fewer rows may take another kernel and round otherwise, and gSDE uses its per-env noise
+    only for batches of more than one row. So at the first call, and whenever gSDE's noise is
+    redrawn, the whole batch's pass (``fast``) is computed and compared, bit for bit, with each
+    block's pass on the same observations; only if every block matches are the weights and the
+    noise sent to the workers and the next steps run in blocks (``self.exact``); that call
+    returns the whole batch's pass. Deterministic calls, and every call after a failed check,
+    are ``fast``'s. Needs gSDE (:meth:`WorkerVecEnv.rollout_forward` checks it): its noise is
+    drawn at the start of a rollout, so the steps' actions draw no random numbers.
+    """
+
+    def __init__(self, venv: WorkerVecEnv, policy: Any, fast: Callable[..., Any]) -> None:
+        self.venv, self.policy, self.fast = venv, policy, fast
+        self.spans = [(b[0], b[-1] + 1) for b in venv.blocks]
+        self._synced: Any = None  # the exploration matrices the workers hold
+        self.exact = False
+        self.block_steps = 0  # steps run in blocks (for tests and profiles)
+
+    def _block(self, obs: Any, w: int) -> tuple:
+        """Block ``w``'s forward pass here, with its rows of the exploration matrices (as a worker holds them)."""
+        dist = self.policy.action_dist
+        start, stop = self.spans[w]
+        matrices = dist.exploration_matrices
+        dist.exploration_matrices = matrices[start:stop]
+        try:
+            return self.fast(obs[start:stop])
+        finally:
+            dist.exploration_matrices = matrices
+
+    def _sync(self, obs: Any) -> tuple:
+        import torch as th
+
+        dist = self.policy.action_dist
+        matrices = dist.exploration_matrices
+        full = self.fast(obs)
+        exact = len(matrices) == len(obs) == self.spans[-1][1]
+        for w, (start, stop) in enumerate(self.spans):
+            if not exact:
+                break
+            part = self._block(obs, w)
+            exact = all(th.equal(a[start:stop], b) for a, b in zip(full, part))
+        self.exact = exact
+        self._synced = matrices
+        if exact:
+            bounds = (self.policy.action_space.low, self.policy.action_space.high)
+            key = f"{type(self.policy).__qualname__} {sorted(map(str, self.policy._get_constructor_parameters().items()))}"
+            self.venv.set_rollout_policy([
+                policy_bytes(self.policy, key=key, bounds=bounds,
+                             noise=(dist.exploration_mat, matrices[start:stop].clone()))
+                for start, stop in self.spans[1:]
+            ])  # fmt: skip
+        return full
+
+    def __call__(self, obs: Any, deterministic: bool = False) -> tuple:
+        import torch as th
+
+        if deterministic:
+            return self.fast(obs, deterministic)
+        if self.policy.action_dist.exploration_matrices is not self._synced:
+            return self._sync(obs)
+        if not self.exact:
+            return self.fast(obs)
+        rows = obs.numpy()
+        self.venv.act_async([rows[start:stop] for start, stop in self.spans])
+        mine = self._block(obs, 0)
+        theirs = self.venv.act_wait()
+        self.block_steps += 1
+        return tuple(th.cat([m, *(th.as_tensor(t[k]) for t in theirs)]) for k, m in enumerate(mine))

@@ -129,8 +129,8 @@ def test_attributes_methods_and_a_dead_worker():
 @pytest.mark.slow
 def test_kl_ppo_with_the_curriculum_trains_the_same_model_with_two_workers():
     """The training stage's model and curriculum callback: the same weights, bit for bit, with
-    the envs in this process or in two workers and the update on one thread or two (the
-    curriculum installs its goal queue at each evaluation)."""
+    the envs in this process or in two workers, the update on one thread or two and the rollout
+    forward in the workers' blocks (the curriculum installs its goal queue at each evaluation)."""
     from gcpo.config import EnvParams, PPOParams, CurriculumParams
     from gcpo.pipeline.models import build_kl_ppo
     from gcpo.pipeline.train import make_curriculum
@@ -138,7 +138,7 @@ def test_kl_ppo_with_the_curriculum_trains_the_same_model_with_two_workers():
 
     th.set_num_threads(1)
     env = replace(EnvParams(), goal_space="hard", reward_type="NMR", max_episode_steps=60)
-    ppo = PPOParams(total_steps=3072, n_envs=4, n_steps=256, batch_size=512, n_epochs=2, use_sde=True)
+    ppo = PPOParams(total_steps=3072, n_envs=8, n_steps=128, batch_size=512, n_epochs=2, use_sde=True)
     cur = CurriculumParams(n_eval_goals=6, eval_freq=1024, min_goals=2)
 
     def train(workers: int) -> bytes:
@@ -151,6 +151,8 @@ def test_kl_ppo_with_the_curriculum_trains_the_same_model_with_two_workers():
         finally:
             model.env.close()
         assert cb.queue is not None and cb.queue.dealt > 0  # behavioural goals reached the envs
+        if workers > 1:  # the last rollout's forward ran in the blocks (of 4 envs) but for its first step
+            assert model.last_rollout_forward.block_steps == ppo.n_steps - 1
         buf = io.BytesIO()
         th.save(model.policy.state_dict(), buf)
         return buf.getvalue()
@@ -217,3 +219,89 @@ def test_the_workers_fly_an_evaluation_in_parts_with_the_same_results():
         finally:
             venv.close()
     assert ref.success_nmr.dtype == bool and len(ref.reason_nmr) == len(goals)
+
+
+def _sde_policy_and_envs(n_envs: int, workers: int):
+    """A gSDE policy (weights scaled up: rounding differences would show), its noise drawn for
+    ``n_envs`` envs, the worker vec env and an in-process one of the same envs and seed."""
+    from gymnasium import spaces
+
+    from gcpo.envs import N_FEATURES
+    from gcpo.envs.props import ACTION_HIGH, ACTION_LOW
+    from gcpo.rl.policies import make_policy_kwargs
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    th.manual_seed(1)
+    policy = ActorCriticPolicy(spaces.Box(-np.inf, np.inf, (N_FEATURES,), np.float32),
+                               spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32), lambda _: 1e-3,
+                               **make_policy_kwargs(log_std_init=-1.0), use_sde=True)  # fmt: skip
+    with th.no_grad():
+        for p in policy.parameters():
+            p.mul_(3.0)
+    policy.reset_noise(n_envs)
+    venv = make_vec_env(env_kwargs=SHORT, n_envs=n_envs, seed=4, n_workers=workers)
+    here = make_vec_env(env_kwargs=SHORT, n_envs=n_envs, seed=4, n_workers=1)
+    return policy, venv, here
+
+
+def test_the_workers_run_the_rollout_forward_of_their_blocks_with_the_same_bytes():
+    """With gSDE, each worker runs the forward pass of its own block and steps its envs with
+    those actions clipped: the actions, values and log-probabilities are the whole batch's pass
+    bit for bit, the envs step as in this process, and the workers really ran them (16 envs in 2
+    blocks of 8, the training's default; the first call checks the blocks and sends the weights).
+    A step with other actions than the forward pass's is refused."""
+    from gcpo.rl.policies import rollout_forward
+    from gcpo.rl.workers import BlockForward
+
+    policy, venv, here = _sde_policy_and_envs(16, 2)
+    try:
+        base = base_vec_env(venv)
+        fast = rollout_forward(policy)
+        forward = base.rollout_forward(policy, fast)
+        assert isinstance(forward, BlockForward)
+        obs, obs_here = venv.reset(), here.reset()
+        assert np.array_equal(obs, obs_here)
+        low, high = policy.action_space.low, policy.action_space.high
+        with th.no_grad():
+            for t in range(40):
+                got = forward(th.as_tensor(obs))
+                want = fast(th.as_tensor(obs_here))
+                assert all(th.equal(a, b) for a, b in zip(got, want)), t
+                assert forward.exact, "the blocks' forward differs from the whole batch's here"
+                act = np.clip(got[0].numpy(), low, high)
+                obs, rew, done, infos = venv.step(act)
+                obs_here, rew_here, done_here, infos_here = here.step(act)
+                assert np.array_equal(obs, obs_here) and np.array_equal(rew, rew_here) and np.array_equal(done, done_here)
+                assert [_clean(i) for i in infos] == [_clean(i) for i in infos_here]
+            assert forward.block_steps == 39  # every call but the first (the check)
+            policy.reset_noise(16)  # new noise: checked and sent again before the blocks run it
+            forward(th.as_tensor(obs))
+            assert forward.block_steps == 39
+            got = forward(th.as_tensor(obs))
+            assert forward.block_steps == 40 and th.equal(got[0], fast(th.as_tensor(obs))[0])
+            with pytest.raises(RuntimeError, match="not the ones given to step"):
+                venv.step(np.clip(got[0].numpy(), low, high) * 0.5)
+    finally:
+        venv.close()
+        here.close()
+
+
+def test_a_block_forward_that_would_round_otherwise_is_not_used():
+    """Blocks of one env use gSDE's single noise matrix (SB3 does for one row), not the env's
+    own: the check finds the blocks differ, and every call is the whole batch's pass here."""
+    from gcpo.rl.policies import rollout_forward
+
+    policy, venv, here = _sde_policy_and_envs(2, 2)
+    here.close()
+    try:
+        fast = rollout_forward(policy)
+        forward = base_vec_env(venv).rollout_forward(policy, fast)
+        obs = venv.reset()
+        with th.no_grad():
+            for _ in range(3):
+                got = forward(th.as_tensor(obs))
+                assert all(th.equal(a, b) for a, b in zip(got, fast(th.as_tensor(obs))))
+                obs = venv.step(np.clip(got[0].numpy(), policy.action_space.low, policy.action_space.high))[0]
+        assert not forward.exact and forward.block_steps == 0
+    finally:
+        venv.close()
