@@ -12,9 +12,10 @@ training used its cores before the update was threaded), to show what the thread
 
 The same run measures the vec env alone (random actions, no learner) with 1 and more workers,
 and times the parts of the 1-worker runs: the share of a 1-worker training step that more cores
-can shrink, ``f``, is the time in the vec env's steps, the PPO update and the curriculum's
-evaluation rounds (all three split over the workers); the rest (the rollouts' policy forward,
-SB3's bookkeeping, the curriculum's mixture fits) stays on one core (Amdahl:
+can shrink, ``f``, is the time in the vec env's steps, the PPO update, the curriculum's
+evaluation rounds and the rollouts' policy forward (all four split over the workers: the
+forward in the workers' blocks, ``gcpo.rl.workers.BlockForward``); the rest (SB3's
+bookkeeping, the curriculum's mixture fits) stays on one core (Amdahl:
 ``s(w) = 1 / ((1 - f) + f / w)``). It also measures how fast a process steps an env while a
 second one does on the other core, against alone (``two_process_contention``): with Amdahl's
 bound, the most two workers could give if every split part split perfectly and pipes cost
@@ -45,8 +46,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 def train_rate(workers: int, steps: int, seed: int, *, update_threads: int | None = None) -> tuple[float, float, dict]:
     """(steps/s of ``learn``, seconds to build the model and start its workers, the shares of
-    ``learn``'s time spent in the PPO update, in the vec env's steps and in the curriculum's
-    evaluation rounds); the update on ``update_threads`` threads (default: ``workers``, as the
+    ``learn``'s time spent in the PPO update, in the vec env's steps, in the curriculum's
+    evaluation rounds and in the rollouts' policy forward); the update on ``update_threads`` threads (default: ``workers``, as the
     training stages run it)."""
     import torch
 
@@ -68,16 +69,26 @@ def train_rate(workers: int, steps: int, seed: int, *, update_threads: int | Non
     if update_threads is not None:
         model.update_threads = update_threads
     start = time.perf_counter() - t0
-    timers = {k: _Timer() for k in ("update", "env", "evaluation")}
+    timers = {k: _Timer() for k in ("update", "env", "evaluation", "forward")}
     model.train = timers["update"].wrap(model.train)  # type: ignore[method-assign]
     model.env.step = timers["env"].wrap(model.env.step)  # type: ignore[method-assign]
     cb._evaluate = timers["evaluation"].wrap(cb._evaluate)  # type: ignore[method-assign]
+    import gcpo.rl.policies as policies
+
+    exact_forward = policies.rollout_forward  # what collect_rollouts runs each step (this process's part)
+
+    def timed_forward(policy):
+        fast = exact_forward(policy)
+        return None if fast is None else timers["forward"].wrap(fast)
+
+    policies.rollout_forward = timed_forward
     try:
         t0 = time.perf_counter()
         model.learn(total_timesteps=steps, callback=[cb])
         wall = time.perf_counter() - t0
         return model.num_timesteps / wall, start, {k: t.s / wall for k, t in timers.items()}
     finally:
+        policies.rollout_forward = exact_forward
         model.env.close()
 
 
@@ -228,7 +239,7 @@ def project(r1: float, f: float, eff2: float) -> dict:
     out["assumptions"] = [
         "every core is as fast as one of this machine's; a training of w env workers (its update on w threads) "
         "runs at r1 * amdahl(f, w) * (measured 2-worker speed-up / amdahl(f, 2)), w capped at n_envs (one env "
-        "per worker), f the share of a 1-worker step in the env steps, the update and the evaluation rounds",
+        "per worker), f the share of a 1-worker step in the env steps, the update, the evaluation rounds and the rollout forward",
         "one training runs on one node; the seeds of a stage run side by side (on a cluster: spread over the nodes "
         "by the ray backend), the three training variants and the stages run one after another (dvc repro)",
         "the per-step cost of KL-PPO does not change with n_envs / n_steps / batch size (the paper profile's "
@@ -277,7 +288,8 @@ def main(argv: list[str] | None = None) -> int:
                 shares.append(share)
             print(f"{label[a]} worker(s), run {r}: {rate:.0f} steps/s (start-up {start:.1f} s; of the run: update "
                   f"{100 * share['update']:.0f} %, env steps {100 * share['env']:.0f} %, evaluations "
-                  f"{100 * share['evaluation']:.0f} %)", file=sys.stderr, flush=True)
+                  f"{100 * share['evaluation']:.0f} %, forward {100 * share['forward']:.0f} %)", file=sys.stderr,
+                  flush=True)
     env1 = env_rate(1, args.env_seconds)
     env_w = {w: env_rate(w, args.env_seconds) for w in args.workers if w != 1}
     busy = contention(args.env_seconds)
@@ -287,7 +299,8 @@ def main(argv: list[str] | None = None) -> int:
     upd_share = sum(x["update"] for x in shares) / len(shares)
     eval_share = sum(x["evaluation"] for x in shares) / len(shares)
     step_share = sum(x["env"] for x in shares) / len(shares)
-    f = min(0.999, step_share + upd_share + eval_share)  # all that workers and threads split
+    fwd_share = sum(x["forward"] for x in shares) / len(shares)
+    f = min(0.999, step_share + upd_share + eval_share + fwd_share)  # all that workers and threads split
     speedup = {a: mean[a] / base for a in arms}
     w2 = 2 if 2 in args.workers else max(args.workers)
     eff2 = speedup[(w2, None)] / amdahl(f, w2) if w2 != 1 else 1.0
@@ -303,13 +316,14 @@ def main(argv: list[str] | None = None) -> int:
         "update_share_1_worker": round(upd_share, 3),
         "parallel_share_f": round(f, 3),
         "shares_1_worker": {"env_steps": round(step_share, 3), "update": round(upd_share, 3),
-                            "evaluations": round(eval_share, 3), "serial_rest": round(1 - f, 3)},
+                            "evaluations": round(eval_share, 3), "forward": round(fwd_share, 3),
+                            "serial_rest": round(1 - f, 3)},
         "two_process_contention": round(busy, 3),
         "two_worker_bound": {
             "amdahl_all_split": round(amdahl(f, 2), 3),
             "with_contention": round(amdahl(f, 2) * busy, 3),
-            "assumes": "the env steps, the update and the evaluation rounds split perfectly over 2 cores, "
-                       "no pipe costs; the rollouts' policy forward and SB3's bookkeeping (serial_rest) on one; "
+            "assumes": "the env steps, the update, the evaluation rounds and the rollouts' policy forward split "
+                       "perfectly over 2 cores, no pipe costs; SB3's bookkeeping and the mixture fits (serial_rest) on one; "
                        "with_contention: every process at two_process_contention of its speed alone",
         },
         "amdahl_speedup": {str(w): round(amdahl(f, w), 3) for w in (2, 4, 8, 16)},
