@@ -139,9 +139,10 @@ class _Block:
 
         if self._actor is None:
             raise RuntimeError("act before the rollout policy was sent")
+        n = len(obs)
         with th.no_grad():
-            actions, values, log_probs = self._actor["forward"](th.as_tensor(obs))
-        actions_np = actions.numpy()
+            actions, values, log_probs = self._actor["forward"](_pad_rows(th.as_tensor(obs)))
+        actions_np, values, log_probs = actions[:n].numpy(), values[:n], log_probs[:n]
         low, high = self._actor["bounds"]
         return (actions_np, values.numpy(), log_probs.numpy()), np.clip(actions_np, low, high)
 
@@ -266,6 +267,22 @@ def policy_bytes(policy: Any, **extra: Any) -> bytes:
     buf = io.BytesIO()
     th.save({"cls": type(policy), "data": data, "state_dict": policy.state_dict(), **extra}, buf)
     return buf.getvalue()
+
+
+PAD_ROWS = 4
+"""a block's forward pass runs on its rows padded with zero rows to a multiple of this: MKL's
+matrix products (AVX2 path) compute rows in groups of 4, and a pass over a multiple of 4 rows
+gives the rows of a 16-row pass bit for bit, one over 1, 2, 3, 5 or 6 rows does not, here
+(:class:`BlockForward` checks it at run time all the same; a batch of envs that is not a
+multiple of 4 fails that check)"""
+
+
+def _pad_rows(x: Any) -> Any:
+    """``x`` with zero rows appended up to a multiple of :data:`PAD_ROWS` rows."""
+    import torch as th
+
+    extra = -len(x) % PAD_ROWS
+    return x if extra == 0 else th.cat([x, x.new_zeros((extra, *x.shape[1:]))])
 
 
 def _policy_from_bytes(payload: bytes, saved: Any = None) -> tuple[Any, dict[str, Any]]:
@@ -523,8 +540,9 @@ class BlockForward:
     steps its envs at once, instead of one pass over the whole batch here while the workers wait.
 
     Exact, or not used: a forward pass's rows do not depend on each other, but a matrix product
-    over fewer rows may take another kernel and round otherwise, and gSDE uses its per-env noise
-    only for batches of more than one row. So at the first call, and whenever gSDE's noise is
+    over fewer rows may take another kernel and round otherwise (so a block's rows are padded to a
+    multiple of :data:`PAD_ROWS`, which also keeps a block of one env on its own gSDE noise: SB3
+    gives a single row the single noise matrix). So at the first call, and whenever gSDE's noise is
     redrawn, the whole batch's pass (``fast``) is computed and compared, bit for bit, with each
     block's pass on the same observations; only if every block matches are the weights and the
     noise sent to the workers and the next steps run in blocks (``self.exact``); that call
@@ -545,9 +563,9 @@ class BlockForward:
         dist = self.policy.action_dist
         start, stop = self.spans[w]
         matrices = dist.exploration_matrices
-        dist.exploration_matrices = matrices[start:stop]
+        dist.exploration_matrices = _pad_rows(matrices[start:stop])
         try:
-            return self.fast(obs[start:stop])
+            return tuple(x[: stop - start] for x in self.fast(_pad_rows(obs[start:stop])))
         finally:
             dist.exploration_matrices = matrices
 
@@ -570,7 +588,7 @@ class BlockForward:
             key = f"{type(self.policy).__qualname__} {sorted(map(str, self.policy._get_constructor_parameters().items()))}"
             self.venv.set_rollout_policy([
                 policy_bytes(self.policy, key=key, bounds=bounds,
-                             noise=(dist.exploration_mat, matrices[start:stop].clone()))
+                             noise=(dist.exploration_mat, _pad_rows(matrices[start:stop].clone())))
                 for start, stop in self.spans[1:]
             ])  # fmt: skip
         return full

@@ -244,16 +244,17 @@ def _sde_policy_and_envs(n_envs: int, workers: int):
     return policy, venv, here
 
 
-def test_the_workers_run_the_rollout_forward_of_their_blocks_with_the_same_bytes():
+@pytest.mark.parametrize("n_envs,workers", [(16, 2), (8, 3)])
+def test_the_workers_run_the_rollout_forward_of_their_blocks_with_the_same_bytes(n_envs, workers):
     """With gSDE, each worker runs the forward pass of its own block and steps its envs with
     those actions clipped: the actions, values and log-probabilities are the whole batch's pass
     bit for bit, the envs step as in this process, and the workers really ran them (16 envs in 2
-    blocks of 8, the training's default; the first call checks the blocks and sends the weights).
-    A step with other actions than the forward pass's is refused."""
+    blocks of 8, the training's default; 8 in blocks of 3, 3 and 2, padded; the first call checks
+    the blocks and sends the weights). A step with other actions than the forward pass's is refused."""
     from gcpo.rl.policies import rollout_forward
     from gcpo.rl.workers import BlockForward
 
-    policy, venv, here = _sde_policy_and_envs(16, 2)
+    policy, venv, here = _sde_policy_and_envs(n_envs, workers)
     try:
         base = base_vec_env(venv)
         fast = rollout_forward(policy)
@@ -274,7 +275,7 @@ def test_the_workers_run_the_rollout_forward_of_their_blocks_with_the_same_bytes
                 assert np.array_equal(obs, obs_here) and np.array_equal(rew, rew_here) and np.array_equal(done, done_here)
                 assert [_clean(i) for i in infos] == [_clean(i) for i in infos_here]
             assert forward.block_steps == 39  # every call but the first (the check)
-            policy.reset_noise(16)  # new noise: checked and sent again before the blocks run it
+            policy.reset_noise(n_envs)  # new noise: checked and sent again before the blocks run it
             forward(th.as_tensor(obs))
             assert forward.block_steps == 39
             got = forward(th.as_tensor(obs))
@@ -286,11 +287,14 @@ def test_the_workers_run_the_rollout_forward_of_their_blocks_with_the_same_bytes
         here.close()
 
 
-def test_a_block_forward_that_would_round_otherwise_is_not_used():
-    """Blocks of one env use gSDE's single noise matrix (SB3 does for one row), not the env's
-    own: the check finds the blocks differ, and every call is the whole batch's pass here."""
+def test_a_block_forward_that_would_differ_is_not_used(monkeypatch):
+    """Unpadded blocks of one env would use gSDE's single noise matrix (SB3 does for one row),
+    not the env's own: the check finds the blocks differ, and every call is the whole batch's
+    pass here."""
+    from gcpo.rl import workers
     from gcpo.rl.policies import rollout_forward
 
+    monkeypatch.setattr(workers, "PAD_ROWS", 1)  # this process's check; the workers are never sent the policy
     policy, venv, here = _sde_policy_and_envs(2, 2)
     here.close()
     try:
