@@ -172,10 +172,10 @@ class CurriculumCallback(BaseCallback):
         venv = base_vec_env(self.training_env) if self.training_env is not None else None
         if isinstance(venv, WorkerVecEnv) and venv.n_workers > 1:
             result = venv.evaluate_goals(self.model.policy, goals, env_kwargs=self.env_kwargs, n_envs=self.n_eval_envs)
-            return result.success, result.success_nmr, result.success_mr, result.length, self._recorded(result)
-        if self._evaluator is None:
-            self._evaluator = GoalEvaluator(env_kwargs=self.env_kwargs, n_envs=self.n_eval_envs)
-        result = self._evaluator.evaluate(self.model, goals, deterministic=True)
+        else:
+            if self._evaluator is None:
+                self._evaluator = GoalEvaluator(env_kwargs=self.env_kwargs, n_envs=self.n_eval_envs)
+            result = self._evaluator.evaluate(self.model, goals, deterministic=True)
         return result.success, result.success_nmr, result.success_mr, result.length, self._recorded(result)
 
     def evaluate_and_update(self) -> dict[str, Any]:
