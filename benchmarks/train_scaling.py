@@ -8,7 +8,9 @@ gSDE, the curriculum's online evaluations) for ``--steps`` env steps; the worker
 alternate (1, 2, 1, 2, ...) so that the drift of a shared machine hits them alike, and the
 workers' start-up is left out of the timed part (it is reported on its own). ``--serial-update``
 adds, in the same alternation, runs of 2 workers whose update stays on one thread (how a
-training used its cores before the update was threaded), to show what the threads give.
+training used its cores before the update was threaded), to show what the threads give;
+``--central-forward`` runs of 2 workers whose rollouts' forward stays one pass in the training
+process (before ``gcpo.rl.workers.BlockForward``).
 
 The same run measures the vec env alone (random actions, no learner) with 1 and more workers,
 and times the parts of the 1-worker runs: the share of a 1-worker training step that more cores
@@ -26,6 +28,7 @@ default run (``metrics/``) and states its assumptions in the record. Prints JSON
 to ``benchmarks/results/train_scaling.json`` with the machine, ``record.py``).
 
     python benchmarks/train_scaling.py [--steps 200000] [--repeats 2] [--workers 1 2] [--serial-update]
+                                       [--central-forward]
 """
 
 from __future__ import annotations
@@ -44,11 +47,13 @@ from train_profile import _Timer
 REPO = Path(__file__).resolve().parents[1]
 
 
-def train_rate(workers: int, steps: int, seed: int, *, update_threads: int | None = None) -> tuple[float, float, dict]:
+def train_rate(workers: int, steps: int, seed: int, *, update_threads: int | None = None,
+               central_forward: bool = False) -> tuple[float, float, dict]:
     """(steps/s of ``learn``, seconds to build the model and start its workers, the shares of
     ``learn``'s time spent in the PPO update, in the vec env's steps, in the curriculum's
     evaluation rounds and in the rollouts' policy forward); the update on ``update_threads`` threads (default: ``workers``, as the
-    training stages run it)."""
+    training stages run it); with ``central_forward``, the rollouts' policy forward stays one pass
+    in this process (as before ``gcpo.rl.workers.BlockForward``)."""
     import torch
 
     from gcpo.config import EnvParams, TrainParams, load_section
@@ -82,6 +87,11 @@ def train_rate(workers: int, steps: int, seed: int, *, update_threads: int | Non
         return None if fast is None else timers["forward"].wrap(fast)
 
     policies.rollout_forward = timed_forward
+    from gcpo.rl.workers import WorkerVecEnv
+
+    block_forward = WorkerVecEnv.rollout_forward
+    if central_forward:
+        WorkerVecEnv.rollout_forward = lambda self, policy, fast: fast  # type: ignore[method-assign]
     try:
         t0 = time.perf_counter()
         model.learn(total_timesteps=steps, callback=[cb])
@@ -89,6 +99,7 @@ def train_rate(workers: int, steps: int, seed: int, *, update_threads: int | Non
         return model.num_timesteps / wall, start, {k: t.s / wall for k, t in timers.items()}
     finally:
         policies.rollout_forward = exact_forward
+        WorkerVecEnv.rollout_forward = block_forward  # type: ignore[method-assign]
         model.env.close()
 
 
@@ -270,18 +281,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--env-seconds", type=float, default=5.0, help="seconds of the env-only measurement")
     ap.add_argument("--serial-update", action="store_true",
                     help="also run 2 workers with the update on one thread (the update's threads' share)")
+    ap.add_argument("--central-forward", action="store_true",
+                    help="also run 2 workers with the rollouts' forward in one pass here (what the blocks' forward gives)")
     record.add_arguments(ap)
     args = ap.parse_args(argv)
     if 1 not in args.workers:
         ap.error("--workers must include 1 (the baseline)")
-    arms = [(w, None) for w in args.workers] + ([(2, 1)] if args.serial_update else [])
-    label = {a: str(a[0]) if a[1] is None else f"{a[0]}_serial_update" for a in arms}
+    arms = ([(w, None) for w in args.workers] + ([(2, 1)] if args.serial_update else [])
+            + ([(2, "central")] if args.central_forward else []))
+    names = {None: "", 1: "_serial_update", "central": "_central_forward"}
+    label = {a: f"{a[0]}{names[a[1]]}" for a in arms}
     rates: dict[tuple, list[float]] = {a: [] for a in arms}
     starts: dict[tuple, list[float]] = {a: [] for a in arms}
     shares: list[dict] = []
     for r in range(args.repeats):
         for a in arms:
-            rate, start, share = train_rate(a[0], args.steps, seed=r, update_threads=a[1])
+            rate, start, share = train_rate(a[0], args.steps, seed=r, update_threads=a[1] if a[1] == 1 else None,
+                                            central_forward=a[1] == "central")
             rates[a].append(rate)
             starts[a].append(start)
             if a == (1, None):
