@@ -162,16 +162,16 @@ def _worker(conn: Connection, env_kwargs: dict[str, Any], n: int) -> None:
 
         th.set_num_threads(1)  # its evaluations' policy forward (the training process's own count: 1)
         block = _Block(env_kwargs, n)
+        _warm_up_torch()
         conn.send(("ok", block.spaces()))
         while True:
             _await(conn)
             cmd, arg = conn.recv()
             if cmd == "close":
                 break
-            if cmd == "act":  # two answers: the forward's, then the step's with its clipped actions
+            if cmd == "act":  # one answer: the forward's and the step's with its clipped actions
                 result, clipped = block.act(arg)
-                conn.send(("ok", result))
-                conn.send(("ok", block.handle("step", clipped)))
+                conn.send(("ok", (result, block.handle("step", clipped))))
                 continue
             conn.send(("ok", block.handle(cmd, arg)))
     except (EOFError, KeyboardInterrupt):
@@ -185,6 +185,22 @@ def _worker(conn: Connection, env_kwargs: dict[str, Any], n: int) -> None:
         if block is not None:
             block.close()
         conn.close()
+
+
+def _warm_up_torch() -> None:
+    """Run the ops of a policy's forward pass once on small tensors and build an optimizer, so
+    that a worker's first evaluation or rollout forward does not pay for torch's lazy start-up
+    (its BLAS, its kernels' first calls, the imports of the first optimizer: ~2 s here) inside a
+    training's steps, but during the worker's own start-up."""
+    import torch as th
+    from torch.nn import functional as F
+
+    with th.no_grad():
+        x = th.ones(4, 8)
+        h = th.tanh(F.linear(x, th.ones(8, 8), th.zeros(8)))
+        th.bmm(h.unsqueeze(1), th.ones(4, 8, 2)).squeeze(1).exp().sqrt().sum(dim=1)
+        th.mm(h**2, th.ones(8, 2))
+    th.optim.Adam([th.zeros(1, requires_grad=True)])  # a policy builds one: the first pulls in torch's compiler stack
 
 
 SPIN_S = 0.002
@@ -323,7 +339,8 @@ class WorkerVecEnv(VecEnv):
         self._conns.insert(0, _LocalConn(env_kwargs, len(self.blocks[0])))
         spaces = [self._answer(w) for w in range(len(self._conns))][0]
         self._sources: list[GoalSource | None] = [None] * int(n_envs)
-        self._armed: list[np.ndarray | None] = [None] * len(self._conns)  # a worker's actions it steps already (act)
+        self._armed = [False] * len(self._conns)  # a worker that steps the actions of its own forward pass (act)
+        self._fill: Sequence[Any] = ()  # the forward's tensors its answers fill in (act_async)
         super().__init__(int(n_envs), *spaces)
 
     @property
@@ -421,23 +438,19 @@ class WorkerVecEnv(VecEnv):
         """Send each worker (from the second block on) its :meth:`_Block.set_policy` payload."""
         self._call("policy", [None, *payloads])
 
-    def act_async(self, obs: Sequence[np.ndarray]) -> None:
-        """Ask each worker for the forward pass at ``obs[w]``, its block's observations; it then
-        steps its envs with those actions clipped, and :meth:`step_async` checks they are the ones given."""
+    def act_async(self, obs: Sequence[np.ndarray], out: Sequence[Any]) -> None:
+        """Ask each worker (from the second block on) for the forward pass at ``obs[w]``, its
+        block's observations; it steps its envs with those actions clipped as SB3 clips them, and
+        answers both at once. :meth:`step_wait` writes each worker's actions, values and
+        log-probabilities into its rows of the ``out`` arrays (``(actions, values, log_probs)`` of
+        the whole batch: numpy views of the forward's tensors) before it returns, and the next :meth:`step_async` leaves those
+        workers' rows of its actions alone (they stand for these)."""
         for w in range(1, self.n_workers):
             self._send(w, "act", obs[w])
-            self._armed[w] = np.empty(0)  # the answer to act_wait fills it
+            self._armed[w] = True
+        self._fill = out
 
-    def act_wait(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """The workers' ``(actions, values, log_probs)`` (from the second block on)."""
-        out = []
-        for w in range(1, self.n_workers):
-            result = self._answer(w)
-            low, high = self.action_space.low, self.action_space.high
-            self._armed[w] = np.clip(result[0], low, high)
-            out.append(result)
-        return out
-
+    # ------------------------------------------------------------------ VecEnv
     # ------------------------------------------------------------------ VecEnv
     def reset(self) -> VecEnvObs:
         per: list[list] = [[] for _ in range(self.n_workers)]
@@ -456,15 +469,19 @@ class WorkerVecEnv(VecEnv):
     def step_async(self, actions: np.ndarray) -> None:
         actions = np.asarray(actions)
         for w, b in enumerate(self.blocks):  # the answers are read by step_wait
-            mine = actions[b[0] : b[-1] + 1]
-            armed, self._armed[w] = self._armed[w], None
-            if armed is None:
-                self._send(w, "step", mine)
-            elif not np.array_equal(armed, mine):  # it steps them already (act_async)
-                raise RuntimeError(f"env worker {w} steps the actions of its forward pass, not the ones given to step")
+            if not self._armed[w]:  # an armed one steps the actions of its forward pass already (act_async)
+                self._send(w, "step", actions[b[0] : b[-1] + 1])
 
     def step_wait(self) -> VecEnvStepReturn:
         answers = [self._answer(w) for w in range(self.n_workers)]
+        for w in range(self.n_workers):
+            if self._armed[w]:  # (forward, step): the forward's rows go into the batch's tensors
+                result, answers[w] = answers[w]
+                start, stop = self.blocks[w][0], self.blocks[w][-1] + 1
+                for array, rows in zip(self._fill, result):
+                    array[start:stop] = rows
+                self._armed[w] = False
+        self._fill = ()
         obs = np.concatenate([a[0] for a in answers])
         rews = np.concatenate([a[1] for a in answers])
         dones = np.concatenate([a[2] for a in answers])
@@ -549,6 +566,13 @@ class BlockForward:
     returns the whole batch's pass. Deterministic calls, and every call after a failed check,
     are ``fast``'s. Needs gSDE (:meth:`WorkerVecEnv.rollout_forward` checks it): its noise is
     drawn at the start of a rollout, so the steps' actions draw no random numbers.
+
+    A call in blocks returns its tensors with only this process's rows: the workers' rows are
+    written into them when their answers arrive, in the vec env's next ``step_wait`` (one message
+    per worker and step, with its step), and the next ``step`` ignores those rows of the actions it
+    is given (each worker steps its own forward's actions, clipped as SB3's ``collect_rollouts``
+    clips them). That is the order of ``collect_rollouts``: the forward, ``env.step`` with the
+    clipped actions, then the callbacks and the rollout buffer read the forward's tensors.
     """
 
     def __init__(self, venv: WorkerVecEnv, policy: Any, fast: Callable[..., Any]) -> None:
@@ -575,6 +599,7 @@ class BlockForward:
         dist = self.policy.action_dist
         matrices = dist.exploration_matrices
         full = self.fast(obs)
+        self._shapes = [(tuple(x.shape[1:]), x.dtype) for x in full]
         exact = len(matrices) == len(obs) == self.spans[-1][1]
         for w, (start, stop) in enumerate(self.spans):
             if not exact:
@@ -603,8 +628,10 @@ class BlockForward:
         if not self.exact:
             return self.fast(obs)
         rows = obs.numpy()
-        self.venv.act_async([rows[start:stop] for start, stop in self.spans])
-        mine = self._block(obs, 0)
-        theirs = self.venv.act_wait()
+        n, (start, stop) = len(obs), self.spans[0]
+        out = tuple(th.zeros((n, *shape), dtype=dtype) for shape, dtype in self._shapes)
+        self.venv.act_async([rows[a:b] for a, b in self.spans], [o.numpy() for o in out])  # views: filled in place
+        for tensor, part in zip(out, self._block(obs, 0)):
+            tensor[start:stop] = part
         self.block_steps += 1
-        return tuple(th.cat([m, *(th.as_tensor(t[k]) for t in theirs)]) for k, m in enumerate(mine))
+        return out

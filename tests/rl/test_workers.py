@@ -247,10 +247,11 @@ def _sde_policy_and_envs(n_envs: int, workers: int):
 @pytest.mark.parametrize("n_envs,workers", [(16, 2), (8, 3)])
 def test_the_workers_run_the_rollout_forward_of_their_blocks_with_the_same_bytes(n_envs, workers):
     """With gSDE, each worker runs the forward pass of its own block and steps its envs with
-    those actions clipped: the actions, values and log-probabilities are the whole batch's pass
-    bit for bit, the envs step as in this process, and the workers really ran them (16 envs in 2
-    blocks of 8, the training's default; 8 in blocks of 3, 3 and 2, padded; the first call checks
-    the blocks and sends the weights). A step with other actions than the forward pass's is refused."""
+    those actions clipped, as SB3's collect_rollouts uses a forward: once the step returns, the
+    actions, values and log-probabilities are the whole batch's pass bit for bit, the envs
+    stepped as in this process, and the workers really ran them (16 envs in 2 blocks of 8, the
+    training's default; 8 in blocks of 3, 3 and 2, padded; the first call checks the blocks and
+    sends the weights, and again after new noise)."""
     from gcpo.rl.policies import rollout_forward
     from gcpo.rl.workers import BlockForward
 
@@ -264,24 +265,19 @@ def test_the_workers_run_the_rollout_forward_of_their_blocks_with_the_same_bytes
         assert np.array_equal(obs, obs_here)
         low, high = policy.action_space.low, policy.action_space.high
         with th.no_grad():
-            for t in range(40):
+            for t in range(44):
+                if t == 40:
+                    policy.reset_noise(n_envs)  # new noise: checked and sent again before the blocks run it
                 got = forward(th.as_tensor(obs))
                 want = fast(th.as_tensor(obs_here))
+                act = np.clip(got[0].numpy(), low, high)  # what collect_rollouts does (workers' rows: not final yet)
+                obs, rew, done, infos = venv.step(act)
                 assert all(th.equal(a, b) for a, b in zip(got, want)), t
                 assert forward.exact, "the blocks' forward differs from the whole batch's here"
-                act = np.clip(got[0].numpy(), low, high)
-                obs, rew, done, infos = venv.step(act)
-                obs_here, rew_here, done_here, infos_here = here.step(act)
+                obs_here, rew_here, done_here, infos_here = here.step(np.clip(want[0].numpy(), low, high))
                 assert np.array_equal(obs, obs_here) and np.array_equal(rew, rew_here) and np.array_equal(done, done_here)
                 assert [_clean(i) for i in infos] == [_clean(i) for i in infos_here]
-            assert forward.block_steps == 39  # every call but the first (the check)
-            policy.reset_noise(n_envs)  # new noise: checked and sent again before the blocks run it
-            forward(th.as_tensor(obs))
-            assert forward.block_steps == 39
-            got = forward(th.as_tensor(obs))
-            assert forward.block_steps == 40 and th.equal(got[0], fast(th.as_tensor(obs))[0])
-            with pytest.raises(RuntimeError, match="not the ones given to step"):
-                venv.step(np.clip(got[0].numpy(), low, high) * 0.5)
+            assert forward.block_steps == 42  # every call but the two checks
     finally:
         venv.close()
         here.close()
