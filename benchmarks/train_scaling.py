@@ -173,7 +173,7 @@ def _params(path: str) -> dict:
 def project(r1: float, f: float, eff2: float) -> dict:
     """Hours of the default pipeline and of the paper profile on 2 cores, one 64-core machine and
     four of them, from this run's training rate ``r1`` (1 worker), parallel share ``f`` (env
-    steps, update, evaluations) and the measured 2-worker efficiency ``eff2`` (measured speed-up / Amdahl's), and the
+    steps, update, evaluations, rollout forward) and the measured 2-worker efficiency ``eff2`` (measured speed-up / Amdahl's), and the
     committed default run's stage figures."""
     collect = _load("metrics/collect_demos.json")
     refine = _load("metrics/refine_demos.json")
