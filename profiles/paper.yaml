@@ -3,17 +3,16 @@
 # n_steps 2048 / 64 envs with gSDE exploration for 2e8 steps, 5 seeds.
 #     cp profiles/paper.yaml params.yaml && dvc repro
 # What it needs (benchmarks/train_scaling.py projects it from per-core rates measured on a 2-core
-# machine; docs/benchmarks.md lists the figures and the assumptions): about 162 hours (6.7 days)
-# on 2 cores; about 24 hours on one 64-core machine (compute.env_workers 0: the 5 seeds of a
-# training stage get 12 env workers each, 60 cores); about 22 hours on four 64-core machines as a
+# machine; docs/benchmarks.md lists the figures and the assumptions): about 125 hours (5.2 days)
+# on 2 cores; about 22 hours on one 64-core machine (compute.env_workers 0: the 5 seeds of a
+# training stage get 12 env workers each, 60 cores); about 20 hours on four 64-core machines as a
 # Ray cluster (compute.backend ray, address auto, cpus_per_task 16; the repository on a shared
 # filesystem). A seed's training splits its env steps, its rollouts' policy forward, its PPO
 # update (on as many threads) and its curriculum's evaluation rounds over its env workers; SB3's
-# bookkeeping and the mixture fits stay on one core (about 6 % of a 1-worker step), so a 2e8-step
-# training takes about 2 hours at 12 env workers and 12 at 1 (3 variants, one after another; the
-# record's 1-worker rate, 4,520 steps/s, is from a slow spell of its machine, which gives ~7,800 at
-# best: the hours are upper ones). More nodes shorten the grid rollouts and BC, not the trainings:
-# a cluster pays off by running experiments side by side
+# bookkeeping and the mixture fits stay on one core (about 4 % of a 1-worker step), so a 2e8-step
+# training takes about 1.5 hours at 12 env workers and 8 at 1 (3 variants, one after another; the
+# projection scales Amdahl's law by the measured 2-worker efficiency, 0.66). More nodes shorten
+# the grid rollouts and BC, not the trainings: a cluster pays off by running experiments side by side
 # (README, "Many experiments").
 seeds:
 - 0
