@@ -90,8 +90,8 @@ class _Block:
             return [getattr(envs[k], name)(*args, **kwargs) for k in idx]
         if cmd == "evaluate":  # arg: (policy or torch.save bytes of it, goals, env kwargs, n envs)
             return self._evaluate(*arg)
-        if cmd == "policy":  # arg: policy_bytes(...) of the rollout policy, with this block's gSDE noise
-            return self.set_policy(arg)
+        if cmd == "policy":  # arg: (policy_bytes(...) of the rollout policy, this block's gSDE noise)
+            return self.set_policy(*arg)
         if cmd == "is_wrapped":
             from stable_baselines3.common import env_util
 
@@ -111,9 +111,10 @@ class _Block:
             self._evaluator = (key, GoalEvaluator(env_kwargs=env_kwargs, n_envs=int(n_envs)))
         return self._evaluator[1].evaluate(policy, goals, deterministic=True)
 
-    def set_policy(self, payload: bytes) -> None:
-        """Keep the rollout policy of :class:`BlockForward` (its weights, this block's rows of gSDE's
-        exploration matrices, the action bounds); built once, its weights loaded at every call."""
+    def set_policy(self, payload: bytes, noise: tuple) -> None:
+        """Keep the rollout policy of :class:`BlockForward` (its weights and action bounds in
+        ``payload``, shared by the workers; ``noise``: gSDE's exploration matrix and this block's
+        rows of the per-env matrices); built once, its weights loaded at every call."""
         import torch as th
 
         from gcpo.rl.policies import rollout_forward
@@ -128,7 +129,7 @@ class _Block:
         else:
             self._actor["policy"].load_state_dict(saved["state_dict"], strict=True)
         dist = self._actor["policy"].action_dist
-        dist.exploration_mat, dist.exploration_matrices = saved["noise"]
+        dist.exploration_mat, dist.exploration_matrices = noise
         self._actor["bounds"] = saved["bounds"]
 
     def act(self, obs: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
@@ -434,23 +435,23 @@ class WorkerVecEnv(VecEnv):
             return fast  # diagonal noise draws its random numbers at every step: here, in env order
         return BlockForward(self, policy, fast)
 
-    def set_rollout_policy(self, payloads: Sequence[bytes]) -> None:
-        """Send each worker (from the second block on) its :meth:`_Block.set_policy` payload."""
-        self._call("policy", [None, *payloads])
+    def set_rollout_policy(self, payload: bytes, noises: Sequence[tuple]) -> None:
+        """Send each worker (from the second block on) the rollout policy's ``payload`` and its
+        block's gSDE noise (:meth:`_Block.set_policy`)."""
+        self._call("policy", [None, *((payload, noise) for noise in noises)])
 
     def act_async(self, obs: Sequence[np.ndarray], out: Sequence[Any]) -> None:
         """Ask each worker (from the second block on) for the forward pass at ``obs[w]``, its
         block's observations; it steps its envs with those actions clipped as SB3 clips them, and
         answers both at once. :meth:`step_wait` writes each worker's actions, values and
         log-probabilities into its rows of the ``out`` arrays (``(actions, values, log_probs)`` of
-        the whole batch: numpy views of the forward's tensors) before it returns, and the next :meth:`step_async` leaves those
-        workers' rows of its actions alone (they stand for these)."""
+        the whole batch: numpy views of the forward's tensors) before it returns, and the next
+        :meth:`step_async` leaves those workers' rows of its actions alone (they stand for these)."""
         for w in range(1, self.n_workers):
             self._send(w, "act", obs[w])
             self._armed[w] = True
         self._fill = out
 
-    # ------------------------------------------------------------------ VecEnv
     # ------------------------------------------------------------------ VecEnv
     def reset(self) -> VecEnvObs:
         per: list[list] = [[] for _ in range(self.n_workers)]
@@ -611,11 +612,9 @@ class BlockForward:
         if exact:
             bounds = (self.policy.action_space.low, self.policy.action_space.high)
             key = f"{type(self.policy).__qualname__} {sorted(map(str, self.policy._get_constructor_parameters().items()))}"
-            self.venv.set_rollout_policy([
-                policy_bytes(self.policy, key=key, bounds=bounds,
-                             noise=(dist.exploration_mat, _pad_rows(matrices[start:stop].clone())))
-                for start, stop in self.spans[1:]
-            ])  # fmt: skip
+            mat = dist.exploration_mat.detach()  # (a pipe pickles no tensor that needs grad)
+            noises = [(mat, _pad_rows(matrices[start:stop].detach().clone())) for start, stop in self.spans[1:]]
+            self.venv.set_rollout_policy(policy_bytes(self.policy, key=key, bounds=bounds), noises)
         return full
 
     def __call__(self, obs: Any, deterministic: bool = False) -> tuple:
