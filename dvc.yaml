@@ -446,6 +446,20 @@ stages:
       - data/demos/refined
       - models/bc           # seed_*/metrics.json: the demonstrations BC used
       - reports/experiments.json    # the experiments' results (python -m gcpo.experiments collect), tracked by git
+      - plots/train_gcpo/gcpo/curve.csv                 # the training curves: what the curriculum changes
+      - plots/train_gcpo/gcpo_no_curriculum/curve.csv
+      - plots/collect_demos/coverage.png                # the figures the report shows (copied to reports/figures)
+      - plots/collect_demos/lengths.png
+      - plots/refine_demos/iterations.png
+      - plots/pretrain_bc/loss.png
+      - plots/train_gcpo/gcpo/success.png
+      - plots/train_gcpo/gcpo/difficulty.png
+      - plots/train_gcpo/gcpo/goals.png
+      - plots/train_gcpo/gcpo_no_curriculum/success.png
+      - plots/train_gcpo/gcpo_no_pretrain/success.png
+      - plots/evaluate/gcpo/achieved_goals.png
+      - plots/evaluate/bc/achieved_goals.png
+      - plots/evaluate/sac_her_mega/achieved_goals.png
       - stages/report.py
       - gcpo/__init__.py
       - gcpo/compute.py
@@ -491,3 +505,8 @@ plots:
       x: steps
       y:
         reports/figures/budget_curve.csv: success_rate_nmr
+  - online success per source of behavioural goals:
+      template: scatter
+      x: timesteps
+      y:
+        reports/figures/curriculum_course.csv: online_success

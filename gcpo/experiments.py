@@ -24,7 +24,9 @@ default ``.``):
 - ``collect`` keeps the experiments' results in the repository (``--out``, default
   ``reports/experiments.json``, a file git tracks and the ``report`` stage reads): per experiment
   its name, the commit it was run from, its state, its params, the params it changed against that
-  commit and the metrics files of its evaluations, demonstrations and BC. Only finished
+  commit, the metrics files of its evaluations, demonstrations and BC, and the training curves
+  of its GCPO variants (online success and behavioural-goal difficulty, read from the
+  experiment's commit in ``--curves-from``, a clone that holds the ``dvc exp`` refs). Only finished
   experiments are kept; one already in the file is replaced by its newer run, and the others
   stay, so results from several machines and sessions add up. ``dvc exp`` refs live in one clone; this file travels with the repository.
 - ``share push`` / ``share pull`` move experiments between machines through a shared git remote
@@ -54,7 +56,9 @@ experiment failed.
 from __future__ import annotations
 
 import argparse
+import csv
 import difflib
+import io
 import itertools
 import json
 import math
@@ -70,6 +74,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence, TextIO
 
 __all__ = [
+    "CURVE_FILES",
     "Axis",
     "Dvc",
     "ExperimentError",
@@ -83,6 +88,7 @@ __all__ = [
     "dvc_env",
     "experiment_records",
     "flatten_params",
+    "git_curves",
     "grid_cells",
     "main",
     "merge_records",
@@ -92,6 +98,7 @@ __all__ = [
     "parse_set",
     "parse_sets",
     "queue_command",
+    "read_curve",
     "read_records",
     "render_table",
     "report_failures",
@@ -706,18 +713,61 @@ def changed_params(rows: Sequence[Row], *, name_prefix: str = "") -> list[str]:
 COLLECTED_METRICS = re.compile(r"^metrics/(evaluate/[^/]+|refine_demos|pretrain_bc|collect_demos)\.json$")
 """the metrics files ``collect`` keeps of an experiment"""
 
+CURVE_FILES = {"gcpo": "plots/train_gcpo/gcpo/curve.csv",
+               "gcpo_no_curriculum": "plots/train_gcpo/gcpo_no_curriculum/curve.csv"}  # fmt: skip
+"""the training curves ``collect`` keeps of an experiment (its online evaluations, per variant)"""
+CURVE_COLUMNS = {"seed": "seed", "timesteps": "timesteps", "eval_success_rate": "success",
+                 "behaviour_goal_difficulty": "difficulty"}  # fmt: skip
+"""the columns of a training curve (``curve.csv``) that are kept, and their names in the record"""
+
+
+def read_curve(text: str) -> dict[str, list[float | int]] | None:
+    """A training curve (the ``curve.csv`` of a ``train_gcpo`` variant) as columns (:data:`CURVE_COLUMNS`:
+    ``seed`` and ``timesteps`` as integers, the online evaluation's success rate and the behavioural
+    goals' difficulty as floats rounded to 6 digits); None when the text lacks a column or a value
+    does not parse."""
+    reader = csv.DictReader(io.StringIO(text))
+    if reader.fieldnames is None or not set(CURVE_COLUMNS) <= set(reader.fieldnames):
+        return None
+    out: dict[str, list[float | int]] = {name: [] for name in CURVE_COLUMNS.values()}
+    try:
+        for row in reader:
+            for col, name in CURVE_COLUMNS.items():
+                v = row[col]
+                out[name].append(int(v) if name in ("seed", "timesteps") else round(float(v), 6))
+    except (TypeError, ValueError):
+        return None
+    return out
+
+
+def git_curves(git_dir: str | Path, rev: str) -> dict[str, dict[str, list[float | int]]]:
+    """The training curves (:data:`CURVE_FILES`) that the commit ``rev`` of the git repository
+    ``git_dir`` holds, per variant; those it lacks (or a rev the repository does not have) are
+    left out."""
+    out = {}
+    for variant, path in CURVE_FILES.items():
+        p = subprocess.run(["git", "-C", str(git_dir), "show", f"{rev}:{path}"], capture_output=True, text=True,
+                           check=False)  # fmt: skip
+        curve = read_curve(p.stdout) if p.returncode == 0 else None
+        if curve is not None:
+            out[variant] = curve
+    return out
+
 
 def _changed(params: Mapping[str, Any], base: Mapping[str, Any]) -> dict[str, Any]:
     """The keys of ``params`` (flattened) whose values differ from ``base``'s, or that ``base`` lacks."""
     return {k: v for k, v in params.items() if k not in base or json.dumps(base[k], sort_keys=True) != json.dumps(v, sort_keys=True)}
 
 
-def experiment_records(shown: Sequence[Mapping[str, Any]], *, name_prefix: str = "") -> list[dict[str, Any]]:
+def experiment_records(shown: Sequence[Mapping[str, Any]], *, name_prefix: str = "",
+                       curves: Callable[[str], Mapping[str, Any]] | None = None) -> list[dict[str, Any]]:  # fmt: skip
     """One record per experiment of a ``dvc exp show --json`` document (those whose name starts
     with ``name_prefix``): ``name``, ``rev``, ``baseline`` (the commit it was run from), ``state``,
     ``params`` (params.yaml, flattened to dotted keys), ``changed`` (the params that differ from the
-    baseline's) and ``metrics`` (:data:`COLLECTED_METRICS` files; empty unless the state is done,
-    since DVC reports a failed experiment's baseline files for it)."""
+    baseline's), ``metrics`` (:data:`COLLECTED_METRICS` files; empty unless the state is done,
+    since DVC reports a failed experiment's baseline files for it) and, with ``curves`` (a rev ->
+    its training curves, :func:`git_curves`), ``curves`` of a done experiment. Like the metrics, a
+    curve of a variant the experiment did not train is its baseline's (the report tells them apart)."""
     records: list[dict[str, Any]] = []
     for entry in shown:
         if entry.get("rev") == "workspace":
@@ -732,8 +782,11 @@ def experiment_records(shown: Sequence[Mapping[str, Any]], *, name_prefix: str =
             if r.state == "done":
                 metrics = {f: v["data"] for f, v in sorted(r.metrics.items())
                            if COLLECTED_METRICS.match(f) and "data" in v}  # fmt: skip
-            records.append({"name": r.name, "rev": r.rev, "baseline": rows[0].rev, "state": r.state,
-                            "changed": _changed(params, base), "params": params, "metrics": metrics})  # fmt: skip
+            record = {"name": r.name, "rev": r.rev, "baseline": rows[0].rev, "state": r.state,
+                      "changed": _changed(params, base), "params": params, "metrics": metrics}  # fmt: skip
+            if curves is not None and r.state == "done":
+                record["curves"] = dict(curves(r.rev))
+            records.append(record)
     return records
 
 
@@ -872,14 +925,16 @@ def _cmd_collect(args: argparse.Namespace) -> int:
     out = Path(args.out)
     old = read_records(out)
     shown = _shown(args)
-    new = experiment_records(shown, name_prefix=args.name_prefix)
+    git_dir = args.curves_from or args.repo
+    new = experiment_records(shown, name_prefix=args.name_prefix, curves=lambda rev: git_curves(git_dir, rev))
     merged = merge_records(old, new)
     _write(out, json.dumps({"experiments": merged}, indent=1, sort_keys=True) + "\n")
     states = {}
     for r in new:
         states[r["state"]] = states.get(r["state"], 0) + 1
     summary = ", ".join(f"{n} {s}" for s, n in sorted(states.items())) or "none"
-    print(f"{out}: {len(merged)} experiments ({len(new)} read: {summary})")
+    with_curves = sum(bool(r.get("curves")) for r in new)
+    print(f"{out}: {len(merged)} experiments ({len(new)} read: {summary}; training curves of {with_curves})")
     return 0
 
 
@@ -933,6 +988,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--name-prefix", default="", help="only experiments whose name starts with this")
     c.add_argument("-A", "--all-commits", action="store_true", help="experiments of every commit, not HEAD's only")
     c.add_argument("--json", default=None, metavar="FILE", help="read a saved dvc exp show --json output")
+    c.add_argument("--curves-from", default=None, metavar="REPO",
+                   help="the git repository holding the experiments' commits, read for their training curves "
+                        "(default: --repo; where --json was saved in another clone, that clone)")  # fmt: skip
     c.set_defaults(func=_cmd_collect)
 
     s = sub.add_parser("share", help="dvc exp push / pull through a shared git remote and DVC remote")

@@ -327,3 +327,37 @@ def plot_budget_curve(curves: Sequence[tuple[str, Sequence[int], Sequence[Sequen
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     ax.set_title("GCPO against the training budget (dashed: w/o curriculum; thin: each seed)")
     _save_tight(fig, path)
+
+
+def plot_course(panels: Sequence[tuple[str, Sequence[tuple[str, Sequence[int], Sequence[float], Sequence[float]]]]],
+                path: Path) -> None:  # fmt: skip
+    """What the curriculum changes over training: a column per recipe ``(title, arms)``, each arm
+    ``(label, steps, online success, difficulty)`` (its seeds' means, success as a fraction): the
+    online success on top, the behavioural goals' difficulty below, a line per arm (uniform goals
+    dashed: an arm whose label starts with ``uniform``)."""
+    import textwrap
+
+    plt = _plt()
+    n = max(1, len(panels))
+    fig, axes = plt.subplots(2, n, figsize=(4.6 * n, 6.8), squeeze=False, sharex="col")
+    colours = plt.get_cmap("tab10").colors
+    kinds: dict[str, Any] = {}  # an arm's colour, the same in every panel (its label up to the seed count)
+    for j, (title, arms) in enumerate(panels):
+        top, bottom = axes[0][j], axes[1][j]
+        for label, steps, success, difficulty in arms:
+            kind = label.split(" (")[0] if label.startswith("uniform") else label.rsplit(" (", 1)[0]
+            colour = "0.35" if label.startswith("uniform") else kinds.setdefault(kind, colours[len(kinds) % 10])
+            style = "--" if label.startswith("uniform") else "-"
+            top.plot(steps, 100.0 * np.asarray(success, dtype=float), ls=style, color=colour, label=label)
+            bottom.plot(steps, difficulty, ls=style, color=colour, label=label)
+        top.set_title("\n".join(textwrap.wrap(title.replace("train_gcpo.", ""), 48)), fontsize=8)
+        top.set_ylim(0, 100)
+        top.grid(alpha=0.3)
+        bottom.grid(alpha=0.3)
+        bottom.set_xlabel("PPO steps per seed")
+        if j == 0:
+            top.set_ylabel("online NMR success % (mean of 3 evals)")
+            bottom.set_ylabel("behavioural-goal difficulty (eq. 7)")
+        top.legend(fontsize=7, loc="upper left")
+    fig.suptitle("What the curriculum changes over training (seeds' means; dashed: uniform goals)", fontsize=10)
+    _save_tight(fig, path)

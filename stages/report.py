@@ -34,7 +34,7 @@ def stage(argv: list[str] | None = None) -> None:
     rows = evaluation_rows(args.metrics, bc.demos)
     runs = []
     if args.experiments is not None:
-        runs = pool_seeds([workspace_run(raw, args.metrics, args.demos, args.bc), *experiment_runs(args.experiments)])
+        runs = pool_seeds([workspace_run(raw, args.metrics, args.demos, args.bc, args.plots), *experiment_runs(args.experiments)])
     run(rows, env=env, demos=bc.demos, seeds=seeds, plots=args.plots, out=args.out, runs=runs)
 
 

@@ -29,6 +29,7 @@ from gcpo.experiments import (
     check_keys,
     collect_rows,
     experiment_records,
+    git_curves,
     grid_cells,
     main,
     merge_records,
@@ -38,6 +39,7 @@ from gcpo.experiments import (
     parse_set,
     parse_sets,
     queue_command,
+    read_curve,
     read_records,
     render_table,
     split_values,
@@ -371,6 +373,38 @@ def test_records_keep_params_changes_and_metrics_of_finished_experiments_only():
     assert [r["name"] for r in experiment_records(SHOWN, name_prefix="m1-")] == ["m1-k0.9", "m1-k0.3"]
 
 
+CURVE_CSV = ("seed,timesteps,eval_success_rate,eval_success_rate_mr,behaviour_goal_difficulty\n"
+             "0,0,0.25,0.375,0.0338931\n0,102400,0.5,0.5,0.0243\n1,0,0.125,0.25,0.0339\n")
+
+
+def test_a_training_curve_keeps_its_seeds_steps_success_and_difficulty():
+    assert read_curve(CURVE_CSV) == {"seed": [0, 0, 1], "timesteps": [0, 102400, 0], "success": [0.25, 0.5, 0.125],
+                                     "difficulty": [0.033893, 0.0243, 0.0339]}  # fmt: skip
+    assert read_curve("seed,timesteps\n0,0\n") is None  # a column missing
+    assert read_curve(CURVE_CSV.replace("0.0243", "x")) is None
+
+
+def test_records_take_the_training_curves_of_the_experiments_commits(tmp_path):
+    repo = tmp_path / "repo"
+    f = repo / "plots" / "train_gcpo" / "gcpo" / "curve.csv"
+    f.parent.mkdir(parents=True)
+    f.write_text(CURVE_CSV)
+    git = ["git", "-C", str(repo)]
+    subprocess.run([*git, "init", "-q"], check=True)
+    subprocess.run([*git, "add", "-A"], check=True)
+    subprocess.run([*git, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "exp"], check=True)
+    rev = subprocess.run([*git, "rev-parse", "HEAD"], check=True, capture_output=True, text=True).stdout.strip()
+    f.write_text("changed after the commit\n")  # the commit's file is read, not the work tree's
+    assert git_curves(repo, rev) == {"gcpo": read_curve(CURVE_CSV)}  # the variant the commit lacks is left out
+    assert git_curves(repo, "0" * 40) == {} and git_curves(tmp_path / "none", rev) == {}
+    asked = []
+    recs = {r["name"]: r for r in experiment_records(SHOWN, curves=lambda r: asked.append(r) or {"gcpo": {"r": r}})}
+    done = [n for n, r in recs.items() if r["state"] == "done"]
+    assert sorted(n for n, r in recs.items() if "curves" in r) == sorted(done)  # none of a failed or queued one
+    assert recs["m1-k0.3"]["curves"] == {"gcpo": {"r": recs["m1-k0.3"]["rev"]}} and len(asked) == len(done)
+    assert all("curves" not in r for r in experiment_records(SHOWN))
+
+
 def test_merge_keeps_finished_experiments_and_replaces_them_by_name():
     old = [{"name": "a", "state": "done", "v": 1}, {"name": "b", "state": "done", "v": 1}]
     new = [{"name": "b", "state": "failed", "v": 2}, {"name": "c", "state": "done", "v": 2},
@@ -385,8 +419,9 @@ def test_collect_cli_adds_to_the_experiments_file_and_refuses_a_bad_one(tmp_path
     out.parent.mkdir()
     out.write_text(json.dumps({"experiments": [{"name": "elsewhere", "state": "done", "params": {},
                                                 "changed": {}, "metrics": {}}]}))  # fmt: skip
-    assert main(["collect", "--json", str(saved), "--name-prefix", "m1-", "--out", str(out)]) == 0
-    assert capsys.readouterr().out.strip() == f"{out}: 3 experiments (2 read: 2 done)"
+    assert main(["collect", "--json", str(saved), "--name-prefix", "m1-", "--out", str(out),
+                 "--curves-from", str(tmp_path)]) == 0  # no git repository there: no curves  # fmt: skip
+    assert capsys.readouterr().out.strip() == f"{out}: 3 experiments (2 read: 2 done; training curves of 0)"
     assert [r["name"] for r in read_records(out)] == ["elsewhere", "m1-k0.3", "m1-k0.9"]
     out.write_text("[1, 2]")
     assert main(["collect", "--json", str(saved), "--out", str(out)]) == 2
@@ -478,6 +513,15 @@ def test_grid_queues_runs_and_tabulates_its_cells(tmp_path, tiny_pipeline):
     assert [ln.split(" | ")[0] for ln in lines[2:]] == ["| master (baseline)", "| g-k0.3", "| g-k1.5"]
     assert lines[-1] == "| g-k1.5 | 1.5 | failed | failed |"
     assert lines[3].endswith("| done |") and float(lines[3].split(" | ")[2]) >= 0.0
+
+    # collect keeps the cell's training curve, read from its experiment commit: its own, not the baseline's
+    kept = d.parent / "experiments.json"
+    p = _exps(["collect", "--name-prefix", "g-", "--out", str(kept)], d, env)
+    assert p.returncode == 0 and p.stdout.strip().endswith("(2 read: 1 done, 1 failed; training curves of 1)"), p.stdout
+    (rec,) = read_records(kept)
+    ours = read_curve((d / "plots" / "train_gcpo" / "gcpo" / "curve.csv").read_text())
+    assert rec["name"] == "g-k0.3" and set(rec["curves"]["gcpo"]["seed"]) == {0}
+    assert rec["curves"]["gcpo"] != ours and len(rec["curves"]["gcpo"]["timesteps"]) == len(ours["timesteps"])
 
 
 @pytest.mark.slow

@@ -504,3 +504,91 @@ def test_runs_that_differ_only_in_their_seeds_are_pooled_into_one_run_of_all_the
     # one run per seed set, or a stage a second run did not run itself (the baseline's file): nothing to pool
     assert pool_seeds([base, uni01, mega01]) == [base, uni01, mega01]
     assert pool_seeds([base, uni01, mega23]) == [base, uni01, mega23]
+
+
+# ---------------------------------------------------------------------------- the curriculum's course
+def _curve(per_seed: dict[int, list[float]], difficulty: float = 0.03, every: int = 100_000) -> dict:
+    rows = [(s, i * every, ok) for s, oks in per_seed.items() for i, ok in enumerate(oks)]
+    return {"seed": [s for s, _, _ in rows], "timesteps": [t for _, t, _ in rows], "success": [ok for _, _, ok in rows],
+            "difficulty": [difficulty + t / 1e8 for _, t, _ in rows]}  # fmt: skip
+
+
+def test_steps_to_a_level_wait_for_a_window_of_evaluations_to_reach_it():
+    from gcpo.pipeline.ablations import steps_to_level
+
+    steps = [0, 100, 200, 300, 400, 500]
+    assert steps_to_level(steps, [0.2, 0.9, 0.2, 0.9, 0.9, 0.9], 0.7) == 500  # lucky evaluations are not enough
+    assert steps_to_level(steps, [0.5, 0.5, 0.5, 0.1, 0.1], 0.5) == 200
+    assert steps_to_level(steps, [0.5, 0.5], 0.5) is None  # fewer evaluations than the window
+    assert steps_to_level(steps, [0.9] * 5, 0.8, window=1) == 0
+
+
+def test_the_curriculums_course_compares_each_recipes_own_training_curves(tmp_path):
+    from gcpo.pipeline.ablations import course_arms, course_section
+    from gcpo.pipeline.report import course_figure
+
+    uniform = _curve({0: [0.2, 0.4, 0.6, 0.6, 0.6], 1: [0.2, 0.2, 0.4, 0.6, 0.9]})
+    mega = _curve({0: [0.2, 0.6, 0.6, 0.6, 0.9], 1: [0.2, 0.6, 0.6, 0.9, 0.9]}, difficulty=0.05)
+    g, u = (_evals([0.6, 0.7], [150.0, 150.0]), _evals([0.5, 0.6], [150.0, 150.0]))
+    base = _run("this run (params.yaml)", {}, {"metrics/evaluate/gcpo.json": g, "metrics/evaluate/gcpo_no_curriculum.json": u})
+    base.curves = {"gcpo": mega, "gcpo_no_curriculum": uniform}
+    rig = _run("rig", {"train_gcpo.curriculum.sampler": "rig"}, {"metrics/evaluate/gcpo.json": _evals([0.5, 0.5], [1.0] * 2),
+                                                                 "metrics/evaluate/gcpo_no_curriculum.json": u})
+    rig.curves = {"gcpo": _curve({0: [0.1] * 5, 2: [0.5] * 5}), "gcpo_no_curriculum": uniform}  # its uniform arm: the base's
+    lone = _run("lone", {"train_gcpo.ppo.lr": 0.001}, {"metrics/evaluate/gcpo.json": _evals([0.5, 0.5], [1.0] * 2)})
+    lone.curves = {"gcpo": mega}  # the same curve as the base's: a copy, and a recipe with one arm anyway
+    groups = course_arms([base, rig, lone])
+    assert [[(a.label, sorted(a.seeds), [r.name for r in a.runs]) for a in arms] for arms in groups] == [[
+        ("MEGA, candidates from the mixture, N 32, κ 0.9", [0, 1], ["this run (params.yaml)"]),
+        ("uniform (GCPO w/o curriculum), N 32", [0, 1], ["this run (params.yaml)"]),
+        ("RIG, N 32, κ 0.9", [0, 2], ["rig"])]]  # fmt: skip
+    lines = course_section([base, rig, lone])
+    rows = [ln for ln in lines if ln.startswith("| this run's params")]
+    # MEGA: both seeds' 3-evaluation means reach 50 % at 300k, 80 % only seed 1's (at 400k)
+    assert rows[0] == ("| this run's params | MEGA, candidates from the mixture, N 32, κ 0.9 | 0, 1 | 0.30M (2/2) | "
+                       "0.40M (1/2) | 75.0 | 0.0510 / 0.0535 |"), rows[0]
+    assert rows[1].startswith("| this run's params | uniform (GCPO w/o curriculum), N 32 | 0, 1 | 0.35M (2/2) | "), rows[1]
+    assert rows[2].split(" | ")[3:5] == ["0.20M (1/2)", "not reached (0/2)"]
+    assert lines[-1] == "Runs: `this run (params.yaml)`, `rig`."
+    assert course_section([base])[-3].startswith("| this run's params | uniform")  # a recipe with both arms
+    assert "| – | – | – | – | – | – | – |" in course_section([lone])
+    link = course_figure(groups, tmp_path)
+    assert link is not None and (tmp_path / "curriculum_course.png").stat().st_size > 0
+    header, first = (tmp_path / "curriculum_course.csv").read_text().splitlines()[:2]
+    assert header == "recipe,arm,timesteps,online_success,difficulty"
+    assert first == "this run's params,MEGA; candidates from the mixture; N 32; κ 0.9,0,0.2,0.05"  # no commas in a cell
+    assert course_figure([], tmp_path) is None and not (tmp_path / "curriculum_course.png").exists()
+
+
+def test_the_experiments_curves_are_read_and_a_bad_one_is_named(tmp_path):
+    f = tmp_path / "experiments.json"
+    curve = _curve({0: [0.1, 0.2]})
+    f.write_text(json.dumps({"experiments": [{"name": "a", "state": "done", "params": {}, "changed": {}, "metrics": {},
+                                              "curves": {"gcpo": curve}}]}))  # fmt: skip
+    assert experiment_runs(f)[0].curves == {"gcpo": curve}
+    f.write_text(json.dumps({"experiments": [{"name": "a", "state": "done", "params": {}, "changed": {}, "metrics": {},
+                                              "curves": {"gcpo": {"seed": [0], "timesteps": []}}}]}))  # fmt: skip
+    with pytest.raises(InputError, match=r"experiments\[0\]'s curves are not training curves"):
+        experiment_runs(f)
+    plots = tmp_path / "plots"
+    (plots / "train_gcpo" / "gcpo").mkdir(parents=True)
+    (plots / "train_gcpo" / "gcpo" / "curve.csv").write_text(
+        "seed,timesteps,eval_success_rate,eval_success_rate_mr,behaviour_goal_difficulty\n0,0,0.25,0.25,0.03\n")
+    (tmp_path / "evaluate").mkdir()
+    r = workspace_run(_BASE_PARAMS, tmp_path, plots_dir=plots)
+    assert r.curves == {"gcpo": {"seed": [0], "timesteps": [0], "success": [0.25], "difficulty": [0.03]}}
+    (plots / "train_gcpo" / "gcpo" / "curve.csv").write_text("seed\n0\n")
+    with pytest.raises(InputError, match="not a training curve"):
+        workspace_run(_BASE_PARAMS, tmp_path, plots_dir=plots)
+
+
+def test_the_report_stage_depends_on_every_file_it_reads_under_plots():
+    import yaml
+
+    from gcpo.experiments import CURVE_FILES
+    from gcpo.pipeline.report import FIGURES
+    from gcpo.repo import PROJECT
+
+    deps = set(yaml.safe_load((PROJECT / "dvc.yaml").read_text())["stages"]["report"]["deps"])
+    read = {f"plots/{rel}" for rel, _ in FIGURES} | set(CURVE_FILES.values())
+    assert read <= deps, sorted(read - deps)

@@ -23,6 +23,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from gcpo.config import SPEED_KNOBS
+from gcpo.experiments import CURVE_FILES, read_curve
 from gcpo.experiments import flatten_params as flatten
 from gcpo.files import InputError, read_json
 from gcpo.pipeline.common import DEMONSTRATOR, EVAL_METHODS, flat_summary
@@ -91,12 +92,15 @@ LEVEL_METHODS = ("bc", "gcpo_no_curriculum", "gcpo")
 @dataclass
 class Run:
     """A pipeline run the tables can read: its name, the params it ran with (flattened to dotted
-    keys), the ones it changed against its baseline, and its metrics files (path -> data)."""
+    keys), the ones it changed against its baseline, its metrics files (path -> data) and the
+    training curves of its GCPO variants."""
 
     name: str
     params: dict[str, Any]
     changed: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
+    curves: dict[str, Any] = field(default_factory=dict)
+    """its GCPO variants' training curves (variant -> columns, :func:`gcpo.experiments.read_curve`)"""
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -139,19 +143,40 @@ def experiment_runs(path: str | Path) -> list[Run]:
     for i, r in enumerate(recs):
         if not isinstance(r, Mapping) or not all(isinstance(r.get(k), Mapping) for k in ("params", "changed", "metrics")):
             raise InputError(f"{path}: experiments[{i}] is not a record with params, changed and metrics mappings")
+        curves = r.get("curves", {})
+        if not isinstance(curves, Mapping) or not all(_is_curve(c) for c in curves.values()):
+            raise InputError(f"{path}: experiments[{i}]'s curves are not training curves per variant")
         if r.get("state") == "done":
             runs.append(Run(name=str(r.get("name")), params=dict(r["params"]), changed=dict(r["changed"]),
-                            metrics=dict(r["metrics"])))  # fmt: skip
+                            metrics=dict(r["metrics"]), curves=dict(curves)))  # fmt: skip
     return runs
 
 
+def _is_curve(c: Any) -> bool:
+    """Whether ``c`` is a training curve's columns (:data:`CURVE_COLUMNS`, lists of one length)."""
+    cols = ("seed", "timesteps", "success", "difficulty")
+    return (isinstance(c, Mapping) and all(isinstance(c.get(k), list) for k in cols)
+            and len({len(c[k]) for k in cols}) == 1)  # fmt: skip
+
+
 def workspace_run(params: Mapping[str, Any], metrics_dir: str | Path, demos_dir: str | Path | None = None,
-                  bc_dir: str | Path | None = None) -> Run:  # fmt: skip
+                  bc_dir: str | Path | None = None, plots_dir: str | Path | None = None) -> Run:  # fmt: skip
     """This workspace's run: ``params`` (the params file's data), the evaluation metrics under
-    ``metrics_dir``, and what the tables read of its demonstration sets (each set's summary in
-    ``demos_dir``: ``d0/`` and ``refined/d<k>/``) and of its BC models (``bc_dir/seed_*/``). Those
-    are read from the outputs themselves, which hold no timings, so that a forced re-run of a
-    stage that writes the same bytes leaves the report up to date."""
+    ``metrics_dir``, what the tables read of its demonstration sets (each set's summary in
+    ``demos_dir``: ``d0/`` and ``refined/d<k>/``) and of its BC models (``bc_dir/seed_*/``), and
+    its GCPO variants' training curves under ``plots_dir`` (the files of
+    :data:`gcpo.experiments.CURVE_FILES` below ``plots/``). Those are read from the outputs
+    themselves, which hold no timings, so that a forced re-run of a stage that writes the same
+    bytes leaves the report up to date."""
+    curves = {}
+    for variant, rel in CURVE_FILES.items() if plots_dir is not None else ():
+        f = Path(plots_dir) / Path(rel).relative_to("plots")
+        if f.exists():
+            curve = read_curve(f.read_text())
+            if curve is None:
+                raise InputError(f"{f}: not a training curve (columns seed, timesteps, eval_success_rate, "
+                                 "behaviour_goal_difficulty)")  # fmt: skip
+            curves[variant] = curve
     mdir = Path(metrics_dir)
     metrics: dict[str, Any] = {}
     for m in EVAL_METHODS:
@@ -175,7 +200,7 @@ def workspace_run(params: Mapping[str, Any], metrics_dir: str | Path, demos_dir:
         used = [u for u in used if isinstance(u, (int, float))]
         if used:
             metrics["metrics/pretrain_bc.json"] = {"n_demos_used": sum(used) / len(used)}
-    return Run(name="this run (params.yaml)", params=flatten(params), metrics=metrics)
+    return Run(name="this run (params.yaml)", params=flatten(params), metrics=metrics, curves=curves)
 
 
 SEEDS_KEY = "seeds"
@@ -834,6 +859,155 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
     return [*head, *lines, "", _used(used)]
 
 
+COURSE_LEVELS = (0.5, 0.8)
+"""the online success levels whose first crossing :func:`course_section` times"""
+COURSE_WINDOW = 3
+"""online evaluations averaged before a level counts as crossed (each of N goals: 3 N together)"""
+
+
+@dataclass
+class CourseArm:
+    """One source of behavioural goals in one recipe (:func:`course_arms`): its label, the runs
+    it draws on and, per seed, the training curve's ``(timesteps, online success, difficulty)``."""
+
+    recipe: str
+    label: str
+    runs: list[Run]
+    seeds: dict[int, tuple[list[int], list[float], list[float]]]
+
+
+def _by_seed(curve: Mapping[str, Sequence[Any]]) -> dict[int, tuple[list[int], list[float], list[float]]]:
+    out: dict[int, tuple[list[int], list[float], list[float]]] = {}
+    for seed, t, ok, diff in zip(curve["seed"], curve["timesteps"], curve["success"], curve["difficulty"]):
+        ts, oks, diffs = out.setdefault(int(seed), ([], [], []))
+        ts.append(int(t))
+        oks.append(float(ok))
+        diffs.append(float(diff))
+    return out
+
+
+def _own_curve(run: Run, variant: str, base: Run, runs: Sequence[Run]) -> Mapping[str, Any] | None:
+    """``run``'s training curve of ``variant`` when it is its own: the first run's always; another
+    run's when its evaluation of the variant is not a copy of the first run's (:func:`_baseline_copy`)
+    and no other run has the same curve (DVC hands an experiment the files of the commit it ran
+    from for every stage it did not run)."""
+    curve = run.curves.get(variant)
+    if curve is None or run is base:
+        return curve
+    if _baseline_copy(run, base, variant, lambda k: True):
+        return None
+    mine = _dumps(curve)
+    if any(q is not run and _dumps(q.curves.get(variant)) == mine for q in runs):
+        return None
+    return curve
+
+
+def _recipe(run: Run) -> str:
+    """What a run changed but the behavioural goals, its seeds, checkpoints and :data:`FREE_KEYS`."""
+    keys = sorted(k for k in run.changed if not _free(k) and k not in (SEEDS_KEY, "train_gcpo.checkpoints")
+                  and not k.startswith(CURRICULUM_PREFIX))  # fmt: skip
+    return ", ".join(f"{k} {run.changed[k]}" for k in keys) or "this run's params"
+
+
+def _recipe_key(run: Run) -> str:
+    return _dumps({k: v for k, v in run.params.items() if not _free(k) and k not in (SEEDS_KEY, "train_gcpo.checkpoints")
+                   and not k.startswith(CURRICULUM_PREFIX)})  # fmt: skip
+
+
+def course_arms(runs: Sequence[Run]) -> list[list[CourseArm]]:
+    """The runs' own training curves (:func:`_own_curve`) on the F-16, grouped by recipe (the
+    params but the behavioural goals, the seeds, the checkpoints and :data:`FREE_KEYS`) and, in a
+    recipe, by source of behavioural goals (GCPO's curriculum, :func:`_arm_label`, or uniform goals:
+    GCPO w/o curriculum, with its N); each seed once (its first run's). Only the recipes that
+    trained two sources or more, in the runs' order."""
+    base = runs[0] if runs else None
+    recipes: dict[str, dict[str, CourseArm]] = {}
+    for r in runs:
+        if base is None or r.params.get("env.task", "vvc") != "vvc":
+            continue
+        for variant in ("gcpo", "gcpo_no_curriculum"):
+            curve = _own_curve(r, variant, base, runs)
+            if curve is None:
+                continue
+            label = (_arm_label(r) if variant == "gcpo" else
+                     f"uniform (GCPO w/o curriculum), N {r.params.get(f'{CURRICULUM_PREFIX}n_eval_goals')}")  # fmt: skip
+            arms = recipes.setdefault(_recipe_key(r), {})
+            arm = arms.setdefault(label, CourseArm(recipe=_recipe(r), label=label, runs=[], seeds={}))
+            added = False
+            for seed, series in _by_seed(curve).items():
+                if seed not in arm.seeds:
+                    arm.seeds[seed] = series
+                    added = True
+            if added and r not in arm.runs:
+                arm.runs.append(r)
+    return [list(arms.values()) for arms in recipes.values() if len(arms) > 1]
+
+
+def steps_to_level(timesteps: Sequence[int], success: Sequence[float], level: float,
+                   window: int = COURSE_WINDOW) -> int | None:  # fmt: skip
+    """The first online evaluation's steps at which the mean of it and the ``window - 1`` before it
+    reaches ``level``; None if none does."""
+    for i in range(window - 1, len(success)):
+        if sum(success[i - window + 1 : i + 1]) / window >= level - 1e-12:
+            return int(timesteps[i])
+    return None
+
+
+def _level_cell(arm: CourseArm, level: float) -> str:
+    hits = [steps_to_level(t, ok, level) for t, ok, _ in arm.seeds.values()]
+    reached = [h for h in hits if h is not None]
+    if not reached:
+        return f"not reached (0/{len(hits)})"
+    return f"{sum(reached) / len(reached) / 1e6:.2f}M ({len(reached)}/{len(hits)})"
+
+
+def _halves(arm: CourseArm) -> str:
+    """The behavioural goals' mean difficulty over the first and the second half of training."""
+    first, second = [], []
+    for t, _, diff in arm.seeds.values():
+        mid = t[-1] / 2
+        first += [d for ti, d in zip(t, diff) if ti <= mid]
+        second += [d for ti, d in zip(t, diff) if ti > mid]
+    return " / ".join(f"{sum(x) / len(x):.4f}" if x else "–" for x in (first, second))
+
+
+def _last(arm: CourseArm) -> str:
+    ends = [sum(ok[-COURSE_WINDOW:]) / len(ok[-COURSE_WINDOW:]) for _, ok, _ in arm.seeds.values() if ok]
+    return f"{100.0 * sum(ends) / len(ends):.1f}" if ends else "–"
+
+
+def course_section(runs: Sequence[Run]) -> list[str]:
+    """What the curriculum changes over training: per recipe that trained two sources of
+    behavioural goals or more (:func:`course_arms`), each source's online success over training
+    (the steps at which the mean of :data:`COURSE_WINDOW` consecutive online evaluations first
+    reaches each of :data:`COURSE_LEVELS`, averaged over the seeds that reach it; the last such mean)
+    and the difficulty of its behavioural goals (eq. 7, over the first and the second half of
+    training)."""
+    levels = " | ".join(f"steps to {100 * lv:.0f} % online" for lv in COURSE_LEVELS)
+    head = ["## What the curriculum changes over training", "",
+            "From the training curves (the online evaluations of N goals every `eval_freq` steps, "
+            "`plots/train_gcpo/<variant>/curve.csv`) of every recipe that trained GCPO with two sources of "
+            "behavioural goals or more (the experiments keep theirs, `python -m gcpo.experiments collect`): the "
+            f"steps at which the mean of {COURSE_WINDOW} consecutive online evaluations first reaches a success "
+            "level (mean over the seeds that reach it; how many do), that mean at the end of training, and the "
+            "difficulty of the behavioural goals drawn after each evaluation (the paper's eq. 7: per goal, the "
+            "product over its axes of 0.1 + 0.9 × its distance from the start over the axis' range; the mean "
+            "over the goals), over the first and the second half of training; uniform goals' the same way.", "",
+            f"| recipe | behavioural goals | seeds | {levels} | last online % | goal difficulty (1st / 2nd half) |",
+            "|---|---|---|" + "---|" * len(COURSE_LEVELS) + "---|---|"]
+    groups = course_arms(runs)
+    if not groups:
+        return [*head, "| – | – | – | " + "– | " * len(COURSE_LEVELS) + "– | – |", "", _used([])]
+    lines, used = [], []
+    for arms in groups:
+        for arm in arms:
+            cells = " | ".join(_level_cell(arm, lv) for lv in COURSE_LEVELS)
+            seeds = ", ".join(str(s) for s in sorted(arm.seeds))
+            lines.append(f"| {arm.recipe} | {arm.label} | {seeds} | {cells} | {_last(arm)} | {_halves(arm)} |")
+            used.extend(r for r in arm.runs if r not in used)
+    return [*head, *lines, "", _used(used)]
+
+
 def _same_params(a: Run, b: Run, but: Sequence[str] = ()) -> bool:
     """Whether two runs ran with the same params but for :data:`FREE_KEYS` (and ``but``)."""
     return all(_free(k) or k in but or (k in a.params and k in b.params and _same(a.params[k], b.params[k]))
@@ -994,6 +1168,7 @@ def ablation_sections(runs: Sequence[Run], labels: Mapping[str, str],
                       paper_table2: Mapping[str, Mapping[int, tuple[float, float]]]) -> list[str]:  # fmt: skip
     """The report's ablation sections, in its order, separated by blank lines."""
     return [*demonstrator_section(runs), "", *budget_section(runs), "", *curriculum_section(runs), "",
+            *course_section(runs), "",
             *levels_section(runs, labels, paper_table2), "",
             *table3_section(runs), "",
             *table8_section(runs), "", *framestack_section(runs, labels), "", *table7_section(runs)]

@@ -14,7 +14,8 @@ from typing import Any, Iterable, Mapping, Sequence
 from gcpo.config import EnvParams
 from gcpo.files import InputError, atomic_write, read_json
 from gcpo.pipeline.ablations import (
-    BudgetPoint, Run, ablation_sections, budget_curves, budget_label, fmt_ci, intervals_overlap, mean_std,
+    COURSE_WINDOW, BudgetPoint, CourseArm, Run, ablation_sections, budget_curves, budget_label, course_arms, fmt_ci,
+    intervals_overlap, mean_std,
 )
 from gcpo.pipeline.common import DEMONSTRATOR, EVAL_METHODS
 from gcpo.quality import success_interval
@@ -184,6 +185,55 @@ def budget_figure(found: Sequence[tuple[Run, str, Sequence[BudgetPoint]]], figdi
     return f"![{caption}](figures/{png.name})\n\n*{caption}*\n"
 
 
+COURSE_FIGURE = "curriculum_course"
+"""the report's figure of the training curves per recipe and source of behavioural goals (and its ``.csv``)"""
+COURSE_PANELS = 4
+"""at most this many recipes in that figure: those with the most seeds (then in the report's order)"""
+
+
+def _seeds_mean(series: Sequence[tuple[Sequence[int], Sequence[float], Sequence[float]]]) -> tuple[list[int], list[float], list[float]]:
+    """The seeds' mean online success (each seed's running mean of :data:`COURSE_WINDOW` evaluations)
+    and difficulty, over the evaluations every seed has."""
+    n = min(len(t) for t, _, _ in series)
+    steps = list(series[0][0][:n])
+    smooth = [[sum(ok[max(0, i - COURSE_WINDOW + 1) : i + 1]) / len(ok[max(0, i - COURSE_WINDOW + 1) : i + 1])
+               for i in range(n)] for _, ok, _ in series]  # fmt: skip
+    success = [sum(s[i] for s in smooth) / len(smooth) for i in range(n)]
+    difficulty = [sum(d[i] for _, _, d in series) / len(series) for i in range(n)]
+    return steps, success, difficulty
+
+
+def course_figure(groups: Sequence[Sequence[CourseArm]], figdir: Path) -> str | None:
+    """The training curves of :func:`~gcpo.pipeline.ablations.course_arms` (up to :data:`COURSE_PANELS`
+    recipes, those with the most seeds) as ``figdir/curriculum_course.png``, their rows in
+    ``curriculum_course.csv``; its Markdown link, or None (both files removed) when no recipe
+    trained two sources of behavioural goals."""
+    from gcpo.figures import plot_course
+    from gcpo.files import write_csv
+
+    png, csv = figdir / f"{COURSE_FIGURE}.png", figdir / f"{COURSE_FIGURE}.csv"
+    if not groups:
+        png.unlink(missing_ok=True)
+        csv.unlink(missing_ok=True)
+        return None
+    order = sorted(range(len(groups)), key=lambda i: (-sum(len(a.seeds) for a in groups[i]), i))[:COURSE_PANELS]
+    panels, rows = [], []
+    for i in sorted(order):
+        arms = []
+        for arm in groups[i]:
+            steps, success, difficulty = _seeds_mean([arm.seeds[s] for s in sorted(arm.seeds)])
+            arms.append((f"{arm.label} ({len(arm.seeds)} seeds)", steps, success, difficulty))
+            recipe, label = (x.replace(",", ";") for x in (groups[i][0].recipe, arm.label))  # CSV cells: no commas
+            rows += [{"recipe": recipe, "arm": label, "timesteps": t, "online_success": ok, "difficulty": d}
+                     for t, ok, d in zip(steps, success, difficulty)]  # fmt: skip
+        panels.append((groups[i][0].recipe, arms))
+    write_csv(csv, rows, ["recipe", "arm", "timesteps", "online_success", "difficulty"])
+    plot_course(panels, png)
+    caption = ("Online success (mean of 3 evaluations) and behavioural-goal difficulty over training, per recipe "
+               "and source of behavioural goals")
+    return f"![{caption}](figures/{png.name})\n\n*{caption}*\n"
+
+
 def evaluation_rows(metrics_dir: str | Path, demos: int) -> list[dict[str, Any]]:
     """One row per (method, seed) of the evaluation metrics under ``metrics_dir`` (``evaluate/<method>.json``;
     a method without one is left out), labelled with the demonstration level ``demos``; a corrupt
@@ -228,6 +278,9 @@ def run(rows: Sequence[Mapping[str, Any]], *, env: EnvParams, demos: int, seeds:
     budget = budget_figure(budget_curves(runs), figdir)
     if budget is not None:
         links.append(budget)
+    course = course_figure(course_arms(runs), figdir)
+    if course is not None:
+        links.append(course)
     n_goals = rows[0]["n_goals"] if rows else 0
     names = {r["demonstrator"] for r in rows if r["method"] == DEMONSTRATOR and r.get("demonstrator")}
     pid = next(iter(names)) if len(names) == 1 else None  # the F-16's PID (a task's demonstrator has no name)
