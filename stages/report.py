@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 
 from gcpo.config import BCParams, EnvParams, load_section, load_seeds, read_params
-from gcpo.pipeline.ablations import experiment_runs, pool_seeds, workspace_run
+from gcpo.pipeline.ablations import experiment_runs, fill_missing_params, pool_seeds, workspace_run
 from gcpo.pipeline.report import evaluation_rows, run
 from gcpo.stage_cli import parser, require_dir, run_stage
 
@@ -34,7 +34,8 @@ def stage(argv: list[str] | None = None) -> None:
     rows = evaluation_rows(args.metrics, bc.demos)
     runs = []
     if args.experiments is not None:
-        runs = pool_seeds([workspace_run(raw, args.metrics, args.demos, args.bc, args.plots), *experiment_runs(args.experiments)])
+        runs = pool_seeds(fill_missing_params([workspace_run(raw, args.metrics, args.demos, args.bc, args.plots),
+                                                *experiment_runs(args.experiments)]))
     run(rows, env=env, demos=bc.demos, seeds=seeds, plots=args.plots, out=args.out, runs=runs)
 
 

@@ -592,3 +592,31 @@ def test_the_report_stage_depends_on_every_file_it_reads_under_plots():
     deps = set(yaml.safe_load((PROJECT / "dvc.yaml").read_text())["stages"]["report"]["deps"])
     read = {f"plots/{rel}" for rel, _ in FIGURES} | set(CURVE_FILES.values())
     assert read <= deps, sorted(read - deps)
+
+
+def test_an_arm_is_ranked_against_the_uniform_goals_of_a_run_on_its_params_but_the_curriculum():
+    from gcpo.pipeline.ablations import curriculum_section, fill_missing_params
+
+    base = _run("this run (params.yaml)", {}, {"metrics/evaluate/gcpo.json": _evals([0.54, 0.66], [160.0] * 2),
+                                              "metrics/evaluate/gcpo_no_curriculum.json": _evals([0.6, 0.54], [170.0] * 2)})
+    base.params["env.frame_stack"] = 1  # a key added to the params after the experiments below ran
+    copy = base.metrics["metrics/evaluate/gcpo_no_curriculum.json"]
+    lv = _run("lv-d0", {"pretrain_bc.demos": 0}, {"metrics/evaluate/gcpo.json": _evals([0.5, 0.52], [150.0] * 2),
+                                                 "metrics/evaluate/gcpo_no_curriculum.json": _evals([0.52, 0.54], [150.0] * 2)})
+    n320 = _run("t3-n320", {"pretrain_bc.demos": 0, "train_gcpo.curriculum.n_eval_goals": 320},
+                {"metrics/evaluate/gcpo.json": _evals([0.637, 0.605], [150.0] * 2),
+                 "metrics/evaluate/gcpo_no_curriculum.json": copy})  # its uniform arm: the base's file
+    other = _run("t3-lr", {"pretrain_bc.demos": 0, "train_gcpo.ppo.lr": 0.001},
+                 {"metrics/evaluate/gcpo.json": _evals([0.7, 0.7], [150.0] * 2)})  # no uniform goals on its params
+    lv.params["env.frame_stack"] = 1  # a run made after the key came, unlike t3-n320
+    runs = fill_missing_params([base, lv, n320, other])
+    assert runs[2].params["env.frame_stack"] == 1 and "env.frame_stack" not in n320.params
+    lines = curriculum_section(runs)
+    rows = [ln for ln in lines if ln.startswith("| ") and "`t3-" in ln]
+    assert len(rows) == 1 and rows[0].startswith(
+        "| MEGA, candidates from the mixture, N 320, κ 0.9; pretrain_bc.demos 0 (against `lv-d0`'s uniform goals) | "
+        "`t3-n320` | 62.10 ± 1.60 [")  # fmt: skip
+    assert rows[0].endswith("| 63.7 / 60.5 | above (+9.10 points; the intervals separate) |"), rows[0]
+    assert sum(ln.startswith("| ") and ln.split(" | ")[1] == "`lv-d0`" for ln in lines) == 2  # its pair, once
+    # without the filled key the two runs' params differ: nothing to rank against
+    assert not [ln for ln in curriculum_section([base, lv, n320, other]) if ln.startswith("| ") and "`t3-" in ln]

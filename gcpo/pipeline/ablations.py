@@ -203,6 +203,18 @@ def workspace_run(params: Mapping[str, Any], metrics_dir: str | Path, demos_dir:
     return Run(name="this run (params.yaml)", params=flatten(params), metrics=metrics, curves=curves)
 
 
+def fill_missing_params(runs: Sequence[Run]) -> list[Run]:
+    """``runs`` with the params an experiment's record lacks taken from the first run's (this
+    checkout's ``params.yaml``): a key added to the params after the experiment ran came with the
+    value that keeps what ran before (``env.task`` vvc, ``env.frame_stack`` 1, MEGA's candidates
+    from the mixture, ...), so the experiment ran with it. The first run is left as it is."""
+    if not runs:
+        return []
+    base = runs[0]
+    return [base, *(Run(name=r.name, params={**base.params, **r.params}, changed=r.changed, metrics=r.metrics,
+                        curves=r.curves) for r in runs[1:])]  # fmt: skip
+
+
 SEEDS_KEY = "seeds"
 """the param that lists a run's seeds: runs that differ only in it are pooled (:func:`pool_seeds`)"""
 
@@ -856,7 +868,32 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
         lines.append(row(f"uniform (GCPO w/o curriculum); {changed}", r, "gcpo_no_curriculum", "–"))
         lines.append(row(f"{_arm_label(mega)}; {changed}", mega, "gcpo",
                          _against(success_ci(mega, "gcpo"), stat[0], success_ci(r, "gcpo_no_curriculum"), own[0])))
+
+    def own_uniform(q: Run) -> bool:
+        return (seed_stat(q, "gcpo_no_curriculum") is not None and q not in copied
+                and not _baseline_copy(q, base, "gcpo_no_curriculum", lambda k: True))  # fmt: skip
+
+    for r in runs:  # another source of goals, against the uniform goals of a run on its params but the curriculum
+        if r in used or r is base or not own_gcpo(r) or r.params.get("env.task", "vvc") != "vvc":
+            continue
+        q = next((q for q in runs if q is not r and own_uniform(q) and _same_but_curriculum(q, r)), None)
+        if q is None:
+            continue
+        ref, changed = seed_stat(q, "gcpo_no_curriculum"), _changed(q)
+        if q not in used:
+            used.append(q)
+            lines.append(row(f"uniform (GCPO w/o curriculum); {changed}", q, "gcpo_no_curriculum", "–"))
+        used.append(r)
+        stat = seed_stat(r, "gcpo")
+        lines.append(row(f"{_arm_label(r)}; {changed} (against `{q.name}`'s uniform goals)", r, "gcpo",
+                         _against(success_ci(r, "gcpo"), stat[0], success_ci(q, "gcpo_no_curriculum"), ref[0])))
     return [*head, *lines, "", _used(used)]
+
+
+def _same_but_curriculum(a: Run, b: Run) -> bool:
+    """Whether two runs ran with the same params but ``train_gcpo.curriculum`` (and :data:`FREE_KEYS`)."""
+    keys = [k for k in set(a.params) | set(b.params) if k.startswith(CURRICULUM_PREFIX)]
+    return _same_params(a, b, but=keys)
 
 
 COURSE_LEVELS = (0.5, 0.8)
