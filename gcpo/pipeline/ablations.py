@@ -807,7 +807,10 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
             "params (named by what they changed), each GCPO against its own run's uniform goals; a run that trained "
             "only the uniform arm is paired with a GCPO run on the same params, or on the same params but the budget "
             "at every budget both evaluated (a checkpoint of the longer run is the policy a run of that budget ends "
-            "with).", "",
+            "with). Then every other source of goals against the uniform goals of a run on its params but "
+            "`train_gcpo.curriculum`. With this many arms, a pair of intervals that separates on two seeds can "
+            "be chance (at 95 % each, about one comparison in twenty): repeat it on other seeds "
+            "(`-S 'seeds=[2,3]'`; the report pools the runs) before reading it as a ranking.", "",
             "| behavioural goals | run | GCPO NMR % | per seed | against uniform goals |", "|---|---|---|---|---|"]
     base = runs[0] if runs and runs[0].params.get("env.task", "vvc") == "vvc" else None
     ref = seed_stat(base, "gcpo_no_curriculum") if base is not None else None
@@ -876,6 +879,8 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
     for r in runs:  # another source of goals, against the uniform goals of a run on its params but the curriculum
         if r in used or r is base or not own_gcpo(r) or r.params.get("env.task", "vvc") != "vvc":
             continue
+        if any(_success_and_length(u, "gcpo") == _success_and_length(r, "gcpo") for u in used):
+            continue  # the same results shown already (another record of the same training)
         q = next((q for q in runs if q is not r and own_uniform(q) and _same_but_curriculum(q, r)), None)
         if q is None:
             continue
