@@ -620,3 +620,18 @@ def test_an_arm_is_ranked_against_the_uniform_goals_of_a_run_on_its_params_but_t
     assert sum(ln.startswith("| ") and ln.split(" | ")[1] == "`lv-d0`" for ln in lines) == 2  # its pair, once
     # without the filled key the two runs' params differ: nothing to rank against
     assert not [ln for ln in curriculum_section([base, lv, n320, other]) if ln.startswith("| ") and "`t3-" in ln]
+
+
+def test_this_runs_own_results_pool_with_an_experiment_on_other_seeds_despite_the_copies_of_them():
+    from gcpo.pipeline.ablations import pool_seeds
+
+    u = "metrics/evaluate/gcpo_no_curriculum.json"
+    base = _run("this run (params.yaml)", {}, {u: _seed_evals([0, 1], [0.6, 0.54])})
+    base.params["seeds"] = [0, 1]
+    more = _run("uniform-s23", {"seeds": [2, 3]}, {u: _seed_evals([2, 3], [0.494, 0.472])})
+    more.params["seeds"] = [2, 3]
+    other = _run("discern", {"train_gcpo.curriculum.sampler": "discern"}, {u: base.metrics[u]})  # DVC's copy
+    other.params["seeds"] = [0, 1]
+    pooled = pool_seeds([base, more, other])[3:]
+    assert [r.name for r in pooled] == ["this run (params.yaml) + uniform-s23"]
+    assert sorted(pooled[0].metrics[u]["per_seed"]) == ["0", "1", "2", "3"]

@@ -233,8 +233,9 @@ def _dumps(x: Any) -> str:
 
 def _own_per_seed(run: Run, path: str, seeds: frozenset[int], outside: Sequence[Run]) -> Mapping[str, Any] | None:
     """``run``'s per-seed results in the metrics file ``path`` when they are its own: one entry per
-    seed of ``seeds`` and no other run's file (DVC hands an experiment the file of the commit it ran
-    from for every stage it did not run); else None."""
+    seed of ``seeds`` and none of the ``outside`` runs' file (DVC hands an experiment the file of
+    the commit it ran from for every stage it did not run: the first run's files are in every
+    experiment of this commit, and they are the first run's own); else None."""
     m = run.metrics.get(path)
     per_seed = m.get("per_seed") if isinstance(m, Mapping) else None
     if not isinstance(per_seed, Mapping) or set(per_seed) != {str(s) for s in seeds}:
@@ -280,7 +281,7 @@ def pool_seeds(runs: Sequence[Run]) -> list[Run]:
             taken: set[int] = set()
             for m in c:
                 seeds = _seed_set(m) or frozenset()  # never empty: the classes hold runs with seeds
-                own = _own_per_seed(m, path, seeds, outside)
+                own = _own_per_seed(m, path, seeds, () if m is runs[0] else outside)  # the first run's are its own
                 if own is not None and not taken & seeds:
                     found.append((m, own))
                     taken |= seeds
