@@ -34,7 +34,8 @@ SECTIONS = [
 
 
 @pytest.mark.parametrize("path", ["params.yaml", "profiles/paper.yaml", "profiles/long.yaml", "profiles/energy.yaml",
-                                  "profiles/long-ep2.yaml", "profiles/4m.yaml", "profiles/energy-ls1.yaml"])
+                                  "profiles/long-ep2.yaml", "profiles/4m.yaml", "profiles/energy-ls1.yaml",
+                                  "profiles/seeds8.yaml"])
 @pytest.mark.parametrize("cls, name", SECTIONS)
 def test_shipped_params_validate(cls, name, path):
     obj = load_section(cls, name, path)
@@ -61,6 +62,14 @@ def test_long_profile_is_the_default_with_the_long_budget_and_its_checkpoints():
     assert changed == {"train_gcpo.ppo.total_steps": 10_000_000, "train_gcpo.checkpoints": [1_600_000, 4_000_000]}
     assert set(long) == set(default)
     assert default["train_gcpo.ppo.total_steps"] == 1_600_000  # the long run's first checkpoint is the default run
+
+
+def test_seeds8_profile_is_the_default_on_eight_seeds():
+    from gcpo.experiments import flatten_params
+
+    default, eight = (flatten_params(read_params(p)) for p in ("params.yaml", "profiles/seeds8.yaml"))
+    assert {k: eight[k] for k in eight if eight[k] != default.get(k)} == {"seeds": list(range(8))}
+    assert set(eight) == set(default)
 
 
 def test_energy_profile_is_the_long_one_from_the_energy_pids_demonstrations():
