@@ -341,13 +341,13 @@ def plot_course(panels: Sequence[tuple[str, Sequence[tuple[str, Sequence[int], S
     n = max(1, len(panels))
     fig, axes = plt.subplots(2, n, figsize=(4.6 * n, 6.8), squeeze=False, sharex="col")
     colours = plt.get_cmap("tab10").colors
-    kinds: dict[str, Any] = {}  # an arm's colour, the same in every panel (its label up to the seed count)
+    kinds: dict[str, Any] = {}  # a curriculum arm's colour, the same in every panel (its label but the seed count)
     for j, (title, arms) in enumerate(panels):
         top, bottom = axes[0][j], axes[1][j]
         for label, steps, success, difficulty in arms:
-            kind = label.split(" (")[0] if label.startswith("uniform") else label.rsplit(" (", 1)[0]
-            colour = "0.35" if label.startswith("uniform") else kinds.setdefault(kind, colours[len(kinds) % 10])
-            style = "--" if label.startswith("uniform") else "-"
+            uniform = label.startswith("uniform")
+            colour = "0.35" if uniform else kinds.setdefault(label.rsplit(" (", 1)[0], colours[len(kinds) % 10])
+            style = "--" if uniform else "-"
             top.plot(steps, 100.0 * np.asarray(success, dtype=float), ls=style, color=colour, label=label)
             bottom.plot(steps, difficulty, ls=style, color=colour, label=label)
         top.set_title("\n".join(textwrap.wrap(title.replace("train_gcpo.", ""), 48)), fontsize=8)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -23,7 +24,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from gcpo.config import SPEED_KNOBS
-from gcpo.experiments import CURVE_FILES, read_curve
+from gcpo.experiments import CURVE_COLUMNS, CURVE_FILES, read_curve
 from gcpo.experiments import flatten_params as flatten
 from gcpo.files import InputError, read_json
 from gcpo.pipeline.common import DEMONSTRATOR, EVAL_METHODS, flat_summary
@@ -153,8 +154,8 @@ def experiment_runs(path: str | Path) -> list[Run]:
 
 
 def _is_curve(c: Any) -> bool:
-    """Whether ``c`` is a training curve's columns (:data:`CURVE_COLUMNS`, lists of one length)."""
-    cols = ("seed", "timesteps", "success", "difficulty")
+    """Whether ``c`` is a training curve's columns (:data:`gcpo.experiments.CURVE_COLUMNS`, lists of one length)."""
+    cols = tuple(CURVE_COLUMNS.values())
     return (isinstance(c, Mapping) and all(isinstance(c.get(k), list) for k in cols)
             and len({len(c[k]) for k in cols}) == 1)  # fmt: skip
 
@@ -929,32 +930,31 @@ def _by_seed(curve: Mapping[str, Sequence[Any]]) -> dict[int, tuple[list[int], l
     return out
 
 
-def _own_curve(run: Run, variant: str, base: Run, runs: Sequence[Run]) -> Mapping[str, Any] | None:
+def _own_curve(run: Run, variant: str, base: Run, counts: Mapping[str, int]) -> Mapping[str, Any] | None:
     """``run``'s training curve of ``variant`` when it is its own: the first run's always; another
     run's when its evaluation of the variant is not a copy of the first run's (:func:`_baseline_copy`)
-    and no other run has the same curve (DVC hands an experiment the files of the commit it ran
-    from for every stage it did not run)."""
+    and no other run has the same curve (``counts``: how many runs have each curve, by its JSON;
+    DVC hands an experiment the files of the commit it ran from for every stage it did not run)."""
     curve = run.curves.get(variant)
     if curve is None or run is base:
         return curve
-    if _baseline_copy(run, base, variant, lambda k: True):
-        return None
-    mine = _dumps(curve)
-    if any(q is not run and _dumps(q.curves.get(variant)) == mine for q in runs):
+    if _baseline_copy(run, base, variant, lambda k: True) or counts[_dumps(curve)] > 1:
         return None
     return curve
 
 
+def _in_recipe(key: str) -> bool:
+    """Whether ``key`` makes a recipe: not the behavioural goals, the seeds, the checkpoints or :data:`FREE_KEYS`."""
+    return not _free(key) and key not in (SEEDS_KEY, "train_gcpo.checkpoints") and not key.startswith(CURRICULUM_PREFIX)
+
+
 def _recipe(run: Run) -> str:
-    """What a run changed but the behavioural goals, its seeds, checkpoints and :data:`FREE_KEYS`."""
-    keys = sorted(k for k in run.changed if not _free(k) and k not in (SEEDS_KEY, "train_gcpo.checkpoints")
-                  and not k.startswith(CURRICULUM_PREFIX))  # fmt: skip
-    return ", ".join(f"{k} {run.changed[k]}" for k in keys) or "this run's params"
+    """What a run changed of its recipe (:func:`_in_recipe`)."""
+    return ", ".join(f"{k} {run.changed[k]}" for k in sorted(filter(_in_recipe, run.changed))) or "this run's params"
 
 
 def _recipe_key(run: Run) -> str:
-    return _dumps({k: v for k, v in run.params.items() if not _free(k) and k not in (SEEDS_KEY, "train_gcpo.checkpoints")
-                   and not k.startswith(CURRICULUM_PREFIX)})  # fmt: skip
+    return _dumps({k: v for k, v in run.params.items() if _in_recipe(k)})
 
 
 def course_arms(runs: Sequence[Run]) -> list[list[CourseArm]]:
@@ -964,12 +964,14 @@ def course_arms(runs: Sequence[Run]) -> list[list[CourseArm]]:
     GCPO w/o curriculum, with its N); each seed once (its first run's). Only the recipes that
     trained two sources or more, in the runs' order."""
     base = runs[0] if runs else None
+    variants = ("gcpo", "gcpo_no_curriculum")
+    counts = {v: Counter(_dumps(q.curves[v]) for q in runs if v in q.curves) for v in variants}
     recipes: dict[str, dict[str, CourseArm]] = {}
     for r in runs:
         if base is None or r.params.get("env.task", "vvc") != "vvc":
             continue
-        for variant in ("gcpo", "gcpo_no_curriculum"):
-            curve = _own_curve(r, variant, base, runs)
+        for variant in variants:
+            curve = _own_curve(r, variant, base, counts[variant])
             if curve is None:
                 continue
             label = (_arm_label(r) if variant == "gcpo" else
@@ -986,14 +988,17 @@ def course_arms(runs: Sequence[Run]) -> list[list[CourseArm]]:
     return [list(arms.values()) for arms in recipes.values() if len(arms) > 1]
 
 
+def running_means(values: Sequence[float], window: int = COURSE_WINDOW) -> list[float]:
+    """Per evaluation, the mean of it and the ``window - 1`` before it (fewer at the start)."""
+    return [sum(values[max(0, i - window + 1) : i + 1]) / (i + 1 - max(0, i - window + 1)) for i in range(len(values))]
+
+
 def steps_to_level(timesteps: Sequence[int], success: Sequence[float], level: float,
                    window: int = COURSE_WINDOW) -> int | None:  # fmt: skip
     """The first online evaluation's steps at which the mean of it and the ``window - 1`` before it
     reaches ``level``; None if none does."""
-    for i in range(window - 1, len(success)):
-        if sum(success[i - window + 1 : i + 1]) / window >= level - 1e-12:
-            return int(timesteps[i])
-    return None
+    means = running_means(success, window)
+    return next((int(timesteps[i]) for i in range(window - 1, len(means)) if means[i] >= level - 1e-12), None)
 
 
 def _level_cell(arm: CourseArm, level: float) -> str:
@@ -1015,7 +1020,7 @@ def _halves(arm: CourseArm) -> str:
 
 
 def _last(arm: CourseArm) -> str:
-    ends = [sum(ok[-COURSE_WINDOW:]) / len(ok[-COURSE_WINDOW:]) for _, ok, _ in arm.seeds.values() if ok]
+    ends = [running_means(ok)[-1] for _, ok, _ in arm.seeds.values() if ok]
     return f"{100.0 * sum(ends) / len(ends):.1f}" if ends else "–"
 
 

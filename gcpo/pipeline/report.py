@@ -14,8 +14,8 @@ from typing import Any, Iterable, Mapping, Sequence
 from gcpo.config import EnvParams
 from gcpo.files import InputError, atomic_write, read_json
 from gcpo.pipeline.ablations import (
-    COURSE_WINDOW, BudgetPoint, CourseArm, Run, ablation_sections, budget_curves, budget_label, course_arms, fmt_ci,
-    intervals_overlap, mean_std,
+    BudgetPoint, CourseArm, Run, ablation_sections, budget_curves, budget_label, course_arms, fmt_ci,
+    intervals_overlap, mean_std, running_means,
 )
 from gcpo.pipeline.common import DEMONSTRATOR, EVAL_METHODS
 from gcpo.quality import success_interval
@@ -192,12 +192,11 @@ COURSE_PANELS = 4
 
 
 def _seeds_mean(series: Sequence[tuple[Sequence[int], Sequence[float], Sequence[float]]]) -> tuple[list[int], list[float], list[float]]:
-    """The seeds' mean online success (each seed's running mean of :data:`COURSE_WINDOW` evaluations)
+    """The seeds' mean online success (each seed's :func:`~gcpo.pipeline.ablations.running_means`)
     and difficulty, over the evaluations every seed has."""
     n = min(len(t) for t, _, _ in series)
     steps = list(series[0][0][:n])
-    smooth = [[sum(ok[max(0, i - COURSE_WINDOW + 1) : i + 1]) / len(ok[max(0, i - COURSE_WINDOW + 1) : i + 1])
-               for i in range(n)] for _, ok, _ in series]  # fmt: skip
+    smooth = [running_means(ok[:n]) for _, ok, _ in series]
     success = [sum(s[i] for s in smooth) / len(smooth) for i in range(n)]
     difficulty = [sum(d[i] for _, _, d in series) / len(series) for i in range(n)]
     return steps, success, difficulty
