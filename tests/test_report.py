@@ -379,6 +379,11 @@ def test_the_curriculum_arms_are_ranked_against_uniform_goals_only_when_the_inte
     assert rows[2].endswith("| below (-10.95 points; the intervals separate) |")
     assert rows[3].startswith("| RIG, N 96, κ 0.9 |") and "not ranked" in rows[3]
     assert lines[-1] == "Runs: `this run (params.yaml)`, `buffer`, `rig`."
+    # the expert sampler draws D^0's achieved goals: no mixture, N or κ in its label (paper fig. 5)
+    expert = _run("expert", {"train_gcpo.curriculum.sampler": "expert"},
+                  {"metrics/evaluate/gcpo.json": _evals([0.5, 0.52], [160.0, 160.0])})
+    row_e = [ln for ln in curriculum_section([base, expert]) if "`expert`" in ln and ln.startswith("| ")]
+    assert row_e[0].startswith("| expert (the goals D^0's demonstrator achieved) | `expert` | 51.00 ± 1.00 ["), row_e
     # a run on other params with both arms: its own pair, ranked against its own uniform goals
     energy = _run("energy", {"collect_demos.demonstrator": "energy", "pretrain_bc.demos": 0, "refine_demos.iterations": 0},
                   {"metrics/evaluate/gcpo.json": _evals([0.898, 0.838], [146.0, 143.0]),

@@ -776,6 +776,8 @@ def _arm_label(run: Run) -> str:
     sampler = str(p.get(f"{CURRICULUM_PREFIX}sampler", "mega"))
     if sampler == "none":
         return "uniform (sampler none)"
+    if sampler == "expert":  # uniform over D^0's achieved goals: no mixture, N and κ unused
+        return "expert (the goals D^0's demonstrator achieved)"
     label = SAMPLER_LABELS.get(sampler, sampler)
     if sampler == "mega":
         label += f", candidates from the {p.get(f'{CURRICULUM_PREFIX}candidates', 'mixture')}"
