@@ -131,3 +131,42 @@ def test_pid_headroom_takes_each_goals_shortest_success_and_compares_it_with_the
     assert one["success_nmr"] == 0.75
     # the best single set: the most successes first (set 0 and set 1 reach 3 each), then the shorter flights
     assert pid_headroom.best_single(d_len, d_ok, lens, oks) == 1
+
+
+def test_min_time_offsets_pass_through_their_knots_and_are_linear_between():
+    import min_time
+
+    theta = np.array([[0.0, 0.0, 0.0, 0.0], [1.0, -1.0, 2.0, 0.5], [3.0, 1.0, 0.0, 0.0]])
+    off = min_time.offsets(theta, 20, 10)
+    assert off.shape == (20, 4)
+    np.testing.assert_allclose(off[0], theta[0])
+    np.testing.assert_allclose(off[10], theta[1])
+    np.testing.assert_allclose(off[5], (theta[0] + theta[1]) / 2)
+    np.testing.assert_allclose(off[15], (theta[1] + theta[2]) / 2)
+
+
+def test_min_time_replays_the_pids_flight_exactly_and_never_reports_a_longer_one():
+    """The real F-16: the PID's actions flown open loop succeed in its own number of steps (the
+    simulator is deterministic), and the search keeps the best flight, so it is never longer."""
+    import min_time
+
+    from gcpo.envs import VelocityVectorControlEnv
+    from gcpo.envs.props import ACTION_HIGH, ACTION_LOW
+
+    env_p = out_fly.vvc_env()
+    env = VelocityVectorControlEnv(**env_p.env_kwargs())
+    goal = [220.0, 20.0, 40.0]
+    actions, length = min_time.fly_pid(env, goal)
+    assert length is not None and len(actions) == length
+    assert min_time.replay(env, goal, actions, ACTION_LOW, ACTION_HIGH) == length
+    # a flight that does not get there scores more than its length: every failure ranks below a success
+    assert min_time.replay(env, goal, actions[: length // 2], ACTION_LOW, ACTION_HIGH) > length // 2 + 1
+    args = SimpleNamespace(knot=10, sigma=0.25, pop=6, elite=0.5, iters=2)
+    best, replayed, history = min_time.search(env, goal, actions, length, args, np.random.default_rng(0))
+    env.close()
+    assert replayed == length and best <= length and len(history) == 2 and history == sorted(history, reverse=True)
+
+
+def test_min_time_refuses_a_bad_option_in_one_line():
+    p = _script("min_time.py", "--pop", "2", "--no-save")
+    assert p.returncode == 2 and p.stderr.strip().splitlines()[-1].endswith("--pop 2: allowed: >= 4")
