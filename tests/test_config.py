@@ -35,7 +35,7 @@ SECTIONS = [
 
 @pytest.mark.parametrize("path", ["params.yaml", "profiles/paper.yaml", "profiles/long.yaml", "profiles/energy.yaml",
                                   "profiles/long-ep2.yaml", "profiles/4m.yaml", "profiles/energy-ls1.yaml",
-                                  "profiles/seeds8.yaml"])
+                                  "profiles/seeds8.yaml", "profiles/4m-discern.yaml"])
 @pytest.mark.parametrize("cls, name", SECTIONS)
 def test_shipped_params_validate(cls, name, path):
     obj = load_section(cls, name, path)
@@ -98,6 +98,14 @@ def test_4m_profile_is_the_default_with_the_4m_recipe():
     assert changed == {"train_gcpo.ppo.total_steps": 4_000_000, "train_gcpo.checkpoints": [1_600_000],
                        "train_gcpo.ppo.n_epochs": 2, "train_gcpo.ppo.lr": 6e-4, "train_gcpo.ppo.log_std": -1.0}
     assert set(recipe) == set(default)
+
+
+def test_4m_discern_profile_is_the_4m_recipe_with_discern_goals():
+    from gcpo.experiments import flatten_params
+
+    recipe, discern = (flatten_params(read_params(p)) for p in ("profiles/4m.yaml", "profiles/4m-discern.yaml"))
+    assert {k: discern[k] for k in discern if discern[k] != recipe.get(k)} == {"train_gcpo.curriculum.sampler": "discern"}
+    assert set(discern) == set(recipe)
 
 
 def test_energy_ls1_profile_is_the_energy_one_with_the_4m_recipes_ppo_settings():
