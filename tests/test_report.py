@@ -414,6 +414,18 @@ def test_the_curriculum_arms_are_ranked_against_uniform_goals_only_when_the_inte
     assert rows_b[0].startswith("| uniform (GCPO w/o curriculum); no change, at 1.6M steps | `uniform-d1-4m` | 57.00 ± 3.00 [")
     assert rows_b[3].startswith("| MEGA, candidates from the mixture, N 32, κ 0.9; no change, at 4M steps | `mega-10m` | ")
     assert rows_b[3].endswith("| 70.6 / 68.8 | below (-11.30 points; the intervals separate) |"), rows_b
+    # a pair whose runs both kept checkpoints: shown again at each, where the arms can part before the end
+    disc = _budget_run("discern-4m", 4 * 10**6, [0.923, 0.931], {1_600_000: [0.666, 0.584]})
+    uni_c = _budget_run("uniform-4m-c", 4 * 10**6, [0.957, 0.923], {1_600_000: [0.431, 0.255]})
+    for r, sampler in ((disc, "discern"), (uni_c, "none")):
+        r.params["train_gcpo.curriculum.sampler"] = sampler
+    uni_c.metrics["metrics/evaluate/gcpo_no_curriculum.json"] = uni_c.metrics.pop("metrics/evaluate/gcpo.json")
+    rows_c = [ln for ln in curriculum_section([base, uni_c, disc]) if ln.startswith("| ") and "4m" in ln]
+    assert [ln.split(" | ")[1] for ln in rows_c] == ["`uniform-4m-c`", "`discern-4m`"] * 2, rows_c
+    assert rows_c[1].endswith("| 92.3 / 93.1 | not ranked (-1.30 points; the intervals overlap) |"), rows_c
+    assert ", at the 1.6M checkpoint | `uniform-4m-c` | 34.30 ± 8.80 [" in rows_c[2]
+    assert rows_c[3].startswith("| DISCERN, N 32, κ 0.9; train_gcpo.ppo.total_steps 4000000 (against `uniform-4m-c`'s uniform goals), at the 1.6M checkpoint | `discern-4m` | 62.50")
+    assert rows_c[3].endswith("| 66.6 / 58.4 | above (+28.20 points; the intervals separate) |"), rows_c
     lines = curriculum_section([base, buffer, energy, stale, old1, old2])
     assert not [ln for ln in lines if "`stale`" in ln or "`old" in ln]
     assert lines[-1] == "Runs: `this run (params.yaml)`, `buffer`, `energy`."
@@ -504,8 +516,9 @@ def test_runs_that_differ_only_in_their_seeds_are_pooled_into_one_run_of_all_the
     rows = [ln for ln in text.splitlines() if ln.startswith("| `uni + mega + uni-s23 + mega-s23` (w/o curriculum) | 4M |")]
     assert len(rows) == 1 and rows[0].split(" | ")[3] == "85.2 / 88.5 / 83.2 / 84.6"
     pair = [ln for ln in curriculum_section(out) if ln.startswith("| ") and "`uni + mega + uni-s23 + mega-s23`" in ln]
-    assert len(pair) == 2 and pair[0].startswith("| uniform (GCPO w/o curriculum); seeds [0, 1, 2, 3],")
+    assert len(pair) == 4 and pair[0].startswith("| uniform (GCPO w/o curriculum); seeds [0, 1, 2, 3],")
     assert pair[1].split(" | ")[3] == "89.9 / 82.5 / 80.0 / 81.0"
+    assert all(", at the 1.6M checkpoint | " in ln for ln in pair[2:])  # both arms kept one: the pair there too
     # one run per seed set, or a stage a second run did not run itself (the baseline's file): nothing to pool
     assert pool_seeds([base, uni01, mega01]) == [base, uni01, mega01]
     assert pool_seeds([base, uni01, mega23]) == [base, uni01, mega23]

@@ -801,7 +801,8 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
     GCPO w/o curriculum (another demonstration set, budget, ...): its pair, its GCPO ranked against
     its own uniform goals. A run that evaluated only GCPO w/o curriculum is paired with a GCPO run on
     the same params, or else with one on the same params but :data:`BUDGET_KEYS`, at each budget
-    both evaluated (checkpoints and final policies, :func:`_points`)."""
+    both evaluated (checkpoints and final policies, :func:`_points`). Every pair of the last two
+    kinds is shown again at each checkpoint both of its runs kept (``train_gcpo.checkpoints``)."""
     head = ["## Self-curriculum arms", "",
             "GCPO's NMR success % on the evaluation goals per source of behavioural goals (mean ± std over seeds "
             "[95 % interval]): this run's GCPO and GCPO w/o curriculum (uniform goals on the desired space), and "
@@ -812,7 +813,8 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
             "only the uniform arm is paired with a GCPO run on the same params, or on the same params but the budget "
             "at every budget both evaluated (a checkpoint of the longer run is the policy a run of that budget ends "
             "with). Then every other source of goals against the uniform goals of a run on its params but "
-            "`train_gcpo.curriculum`. With this many arms, a pair of intervals that separates on two seeds can "
+            "`train_gcpo.curriculum`. A pair whose runs both kept checkpoints is shown again at each of them (the "
+            "curriculum can pay before the arms meet at the end). With this many arms, a pair of intervals that separates on two seeds can "
             "be chance (at 95 % each, about one comparison in twenty): repeat it on other seeds "
             "(`-S 'seeds=[2,3]'`; the report pools the runs) before reading it as a ranking.", "",
             "| behavioural goals | run | GCPO NMR % | per seed | against uniform goals |", "|---|---|---|---|---|"]
@@ -841,6 +843,21 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
 
     def own_gcpo(r: Run) -> bool:
         return seed_stat(r, "gcpo") is not None and not _baseline_copy(r, base, "gcpo", lambda k: True)
+
+    def checkpoint_rows(arm: Run, uniform: Run, label: str, ulabel: str) -> list[str]:
+        """The pair again at every checkpoint both runs evaluated (not their final budget, shown
+        already): where the curriculum pays before the arms meet at the end."""
+        mine = {pt.steps: pt for pt in budget_curve(arm, "gcpo")}
+        theirs = {pt.steps: pt for pt in budget_curve(uniform, "gcpo_no_curriculum")}
+        final = {arm.params.get("train_gcpo.ppo.total_steps"), uniform.params.get("train_gcpo.ppo.total_steps")}
+        out = []
+        for steps in sorted(set(mine) & set(theirs) - final):
+            at = f"at the {_steps_label(steps)} checkpoint"
+            g, u = mine[steps], theirs[steps]
+            out.append(point_row(f"{ulabel}, {at}", uniform, u, "–"))
+            out.append(point_row(f"{label}, {at}", arm, g,
+                                 _against(_budget_ci(g), _point_cells(g)[0], _budget_ci(u), _point_cells(u)[0])))
+        return out
 
     for r in runs:  # pairs within other runs; GCPO from r, or from a run on the same params
         own = seed_stat(r, "gcpo_no_curriculum")
@@ -875,6 +892,7 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
         lines.append(row(f"uniform (GCPO w/o curriculum); {changed}", r, "gcpo_no_curriculum", "–"))
         lines.append(row(f"{_arm_label(mega)}; {changed}", mega, "gcpo",
                          _against(success_ci(mega, "gcpo"), stat[0], success_ci(r, "gcpo_no_curriculum"), own[0])))
+        lines.extend(checkpoint_rows(mega, r, f"{_arm_label(mega)}; {changed}", f"uniform (GCPO w/o curriculum); {changed}"))
 
     def own_uniform(q: Run) -> bool:
         return (seed_stat(q, "gcpo_no_curriculum") is not None and q not in copied
@@ -896,6 +914,8 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
         stat = seed_stat(r, "gcpo")
         lines.append(row(f"{_arm_label(r)}; {changed} (against `{q.name}`'s uniform goals)", r, "gcpo",
                          _against(success_ci(r, "gcpo"), stat[0], success_ci(q, "gcpo_no_curriculum"), ref[0])))
+        lines.extend(checkpoint_rows(r, q, f"{_arm_label(r)}; {changed} (against `{q.name}`'s uniform goals)",
+                                     f"uniform (GCPO w/o curriculum); {changed}"))
     return [*head, *lines, "", _used(used)]
 
 
