@@ -191,11 +191,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"goal {i + 1}/{len(goals)} (turn {angles[i]:.0f} deg): PID {length}, search {best:.0f} "
               f"({best / length:.3f}) [{time.perf_counter() - t0:.0f} s]", file=sys.stderr, flush=True)  # fmt: skip
     env.close()
-    ok = [r for r in rows if r["pid_length"] is not None]
+    reached = [i for i, r in enumerate(rows) if r["pid_length"] is not None]  # rows[i] is goal i's
+    ok = [rows[i] for i in reached]
     ratios = [r["ratio"] for r in ok]
+    pid_mean = float(np.mean([r["pid_length"] for r in ok])) if ok else None
     by_angle = []
-    for lo, hi in zip(out_fly.ANGLE_BINS[:-1], out_fly.ANGLE_BINS[1:]):
-        sel = [r for r in ok if lo <= r["angle_deg"] < hi or (hi == out_fly.ANGLE_BINS[-1] and r["angle_deg"] == hi)]
+    for lo, hi, idx in out_fly.angle_bins(reached, angles):
+        sel = [ok[j] for j in idx]
         if sel:
             by_angle.append({"angle_deg": [lo, hi], "goals": len(sel),
                              "pid_mean_length": round(float(np.mean([r["pid_length"] for r in sel])), 2),
@@ -210,16 +212,16 @@ def main(argv: list[str] | None = None) -> int:
         "n_r": int(env_p.n_r),
         "pid_successes": len(ok),
         "replays_match_the_pid": all(r["replay_length"] == r["pid_length"] for r in ok),
-        "pid_mean_length": round(float(np.mean([r["pid_length"] for r in ok])), 2) if ok else None,
+        "pid_mean_length": round(pid_mean, 2) if ok else None,
         "search_mean_length": round(float(np.mean([r["best_length"] for r in ok])), 2) if ok else None,
         "length_ratio_mean": round(float(np.mean(ratios)), 4) if ok else None,
-        "ratio_of_mean_lengths": round(float(np.mean([r["best_length"] for r in ok]) / np.mean([r["pid_length"] for r in ok])), 4) if ok else None,
+        "ratio_of_mean_lengths": round(float(np.mean([r["best_length"] for r in ok])) / pid_mean, 4) if ok else None,
         "length_ratio_quantiles": out_fly._quantiles(ratios) if ok else None,
         "share_ratio_at_most_0.8": round(float(np.mean([x <= OUT_FLY_LENGTH for x in ratios])), 4) if ok else None,
         "n_r_share_of_pid_length": round(float(np.mean([env_p.n_r / r["pid_length"] for r in ok])), 4) if ok else None,
         "by_angle": by_angle,
-        "ratio_of_means_by_iteration": {str(k): round(float(np.mean([min(r["history"][k - 1], r["pid_length"]) for r in ok])
-                                                         / np.mean([r["pid_length"] for r in ok])), 4)
+        "ratio_of_means_by_iteration": {str(k): round(float(np.mean([min(r["history"][k - 1], r["pid_length"]) for r in ok]))
+                                                      / pid_mean, 4)
                                         for k in sorted({1, 2, 5, 10, 20, 40, 80, args.iters}) if k <= args.iters} if ok else None,
         "seconds": round(time.perf_counter() - t0, 1),
         "per_goal": rows,

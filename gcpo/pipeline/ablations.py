@@ -844,20 +844,25 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
     def own_gcpo(r: Run) -> bool:
         return seed_stat(r, "gcpo") is not None and not _baseline_copy(r, base, "gcpo", lambda k: True)
 
+    def budget_rows(arm: Run, arm_points: Sequence[BudgetPoint], uniform: Run, uniform_points: Sequence[BudgetPoint],
+                    label: str, ulabel: str, at: str, skip: set = frozenset()) -> list[str]:  # fmt: skip
+        """A pair at every budget both lists of points hold (but ``skip``): the uniform arm's row, then
+        the other arm's, ranked against it; ``at`` names the budget (``{}`` for its steps)."""
+        g_at, u_at = {pt.steps: pt for pt in arm_points}, {pt.steps: pt for pt in uniform_points}
+        out = []
+        for steps in sorted(set(g_at) & set(u_at) - skip):
+            g, u, where = g_at[steps], u_at[steps], at.format(_steps_label(steps))
+            out.append(point_row(f"{ulabel}, {where}", uniform, u, "–"))
+            out.append(point_row(f"{label}, {where}", arm, g,
+                                 _against(_budget_ci(g), _point_cells(g)[0], _budget_ci(u), _point_cells(u)[0])))
+        return out
+
     def checkpoint_rows(arm: Run, uniform: Run, label: str, ulabel: str) -> list[str]:
         """The pair again at every checkpoint both runs evaluated (not their final budget, shown
         already): where the curriculum pays before the arms meet at the end."""
-        mine = {pt.steps: pt for pt in budget_curve(arm, "gcpo")}
-        theirs = {pt.steps: pt for pt in budget_curve(uniform, "gcpo_no_curriculum")}
         final = {arm.params.get("train_gcpo.ppo.total_steps"), uniform.params.get("train_gcpo.ppo.total_steps")}
-        out = []
-        for steps in sorted(set(mine) & set(theirs) - final):
-            at = f"at the {_steps_label(steps)} checkpoint"
-            g, u = mine[steps], theirs[steps]
-            out.append(point_row(f"{ulabel}, {at}", uniform, u, "–"))
-            out.append(point_row(f"{label}, {at}", arm, g,
-                                 _against(_budget_ci(g), _point_cells(g)[0], _budget_ci(u), _point_cells(u)[0])))
-        return out
+        return budget_rows(arm, budget_curve(arm, "gcpo"), uniform, budget_curve(uniform, "gcpo_no_curriculum"),
+                           label, ulabel, "at the {} checkpoint", final)
 
     for r in runs:  # pairs within other runs; GCPO from r, or from a run on the same params
         own = seed_stat(r, "gcpo_no_curriculum")
@@ -872,19 +877,13 @@ def curriculum_section(runs: Sequence[Run]) -> list[str]:
                            and _same_but_budget(q, r)), None)  # fmt: skip
             if longer is None:
                 continue
-            mine = {pt.steps: pt for pt in _points(r, "gcpo_no_curriculum")}
-            theirs = {pt.steps: pt for pt in _points(longer, "gcpo")}
-            common = sorted(set(mine) & set(theirs))
-            if not common:
+            pair = budget_rows(longer, _points(longer, "gcpo"), r, _points(r, "gcpo_no_curriculum"),
+                               f"{_arm_label(longer)}; {_changed(longer, BUDGET_KEYS)}",
+                               f"uniform (GCPO w/o curriculum); {_changed(r, BUDGET_KEYS)}", "at {} steps")
+            if not pair:
                 continue
             used.extend(x for x in (r, longer) if x not in used)
-            for steps in common:
-                at = f"at {_steps_label(steps)} steps"
-                u, g = mine[steps], theirs[steps]
-                u_mean, g_mean = _point_cells(u)[0], _point_cells(g)[0]
-                lines.append(point_row(f"uniform (GCPO w/o curriculum); {_changed(r, BUDGET_KEYS)}, {at}", r, u, "–"))
-                lines.append(point_row(f"{_arm_label(longer)}; {_changed(longer, BUDGET_KEYS)}, {at}", longer, g,
-                                       _against(_budget_ci(g), g_mean, _budget_ci(u), u_mean)))
+            lines.extend(pair)
             continue
         used.extend(x for x in (r, mega) if x not in used)
         changed = _changed(r)
