@@ -267,6 +267,7 @@ def test_gcpo_is_held_against_the_demonstrator_it_learnt_from_on_every_seed():
             _run("no-pid", energy, {"metrics/evaluate/gcpo.json": _evals([0.5], [150.0])})]
     for r in runs:
         r.params.setdefault("train_gcpo.ppo.total_steps", 1_600_000)
+    runs[-1].params["evaluate.n_goals"] = 500  # no run flew its PID on its goals
     text = "\n".join(demonstrator_section(runs))
     rows = [ln for ln in text.splitlines() if ln.startswith("| classic") or ln.startswith("| energy")]
     assert len(rows) == 4, text  # a run that changed the curriculum, or has no PID evaluation, is not a row
@@ -293,6 +294,20 @@ def test_gcpo_is_held_against_the_demonstrator_it_learnt_from_on_every_seed():
     twin.params["train_gcpo.ppo.total_steps"] = 1_600_000
     rows3 = [ln for ln in demonstrator_section([runs[0], both, twin]) if ln.startswith("| energy")]
     assert rows3 == rows2
+    # a run that did not fly its PID reads the flight of a run with the same evaluate_demonstrator params
+    borrowed = _run("borrowed", dict(energy, **{"train_gcpo.ppo.total_steps": 10_000_000}),
+                    {"metrics/evaluate/gcpo.json": _evals([0.997, 0.987], [124.0, 127.0])})  # fmt: skip
+    borrowed.metrics["metrics/evaluate/demonstrator.json"] = runs[0].metrics["metrics/evaluate/demonstrator.json"]
+    borrowed.metrics["metrics/evaluate/bc.json"] = runs[0].metrics["metrics/evaluate/bc.json"]  # baseline copies
+    text4 = "\n".join(demonstrator_section([runs[0], runs[1], borrowed]))
+    (row4,) = [ln for ln in text4.splitlines() if ln.startswith("| energy | D_E^0 | 10M")]
+    assert row4.startswith("| energy | D_E^0 | 10M | 99.00 ± 0.00 / 127.0 † | not run | 99.20 ± 0.50 / 125.5 |"), row4
+    assert row4.endswith("| 99.7 / 124.0, 98.7 / 127.0 | 0.98, 1.00 | no |"), row4
+    assert text4.endswith("† The PID flown by another run with the same demonstrator, evaluation goals and env "
+                          "(`evaluate_demonstrator`'s params): `borrowed`'s by `beats`.")
+    assert "†" not in "\n".join(demonstrator_section(runs[:2]))
+    borrowed.params["env.max_episode_steps"] = 300  # other env params: no flight to read
+    assert not [ln for ln in demonstrator_section([runs[0], runs[1], borrowed]) if "| 10M |" in ln]
     none = run("none", energy, [0.0, 0.0], [float("nan"), float("nan")])  # no success: no mean length
     (row,) = [ln for ln in demonstrator_section([none]) if ln.startswith("| energy")]
     assert row.endswith("| 0.00 ± 0.00 / – | 0.0 / –, 0.0 / – | –, – | no |"), row
@@ -653,3 +668,13 @@ def test_this_runs_own_results_pool_with_an_experiment_on_other_seeds_despite_th
     pooled = pool_seeds([base, more, other])[3:]
     assert [r.name for r in pooled] == ["this run (params.yaml) + uniform-s23"]
     assert sorted(pooled[0].metrics[u]["per_seed"]) == ["0", "1", "2", "3"]
+
+
+def test_a_borrowed_pid_flight_matches_on_every_param_of_the_evaluate_demonstrator_stage():
+    import yaml
+
+    from gcpo.pipeline.ablations import DEMONSTRATOR_EVAL_PARAMS
+    from gcpo.repo import PROJECT
+
+    stage = yaml.safe_load((PROJECT / "dvc.yaml").read_text())["stages"]["evaluate_demonstrator"]
+    assert set(DEMONSTRATOR_EVAL_PARAMS) == set(stage["params"])

@@ -648,6 +648,28 @@ and its row says which it changed"""
 OUT_FLY_LENGTH = 0.8
 """a policy out-flies its demonstrator when, on every seed, it succeeds on at least as many
 evaluation goals and its successes take at most this fraction of the demonstrator's mean length"""
+DEMONSTRATOR_EVAL_PARAMS = ("collect_demos.demonstrator", "evaluate.seed", "evaluate.n_goals", "env")
+"""the params of the ``evaluate_demonstrator`` stage (``dvc.yaml``; a section name stands for all
+of its keys): two runs with the same values flew the same PID on the same goals, so a run that
+did not fly its PID itself can read another's flight"""
+
+
+def _demonstrator_params(run: Run) -> dict[str, Any]:
+    return {k: v for k, v in run.params.items()
+            if any(k == p or k.startswith(f"{p}.") for p in DEMONSTRATOR_EVAL_PARAMS)}  # fmt: skip
+
+
+def _demonstrator_donor(run: Run, runs: Sequence[Run], own: Mapping[str, bool]) -> Run | None:
+    """The first other run that flew ``run``'s demonstrator itself (``own``: run name -> whether its
+    ``evaluate_demonstrator`` results are its own) with the same :data:`DEMONSTRATOR_EVAL_PARAMS`."""
+    mine = _demonstrator_params(run)
+    for d in runs:
+        theirs = _demonstrator_params(d)
+        if d is run or not own.get(d.name) or set(theirs) != set(mine):
+            continue
+        if all(_same(theirs[k], v) for k, v in mine.items()):
+            return d
+    return None
 
 
 def _mean_length(run: Run, method: str) -> list[float]:
@@ -695,21 +717,30 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
     (``evaluate_demonstrator``) and changed at most the demonstrator, the demonstration level and
     GCPO's PPO settings (:data:`PPO_PREFIX`, named in the row): NMR success and mean length of
     successes of the PID, BC and GCPO (per seed), and whether GCPO out-flies the PID on every seed
-    (:data:`OUT_FLY_LENGTH`); a run's GCPO w/o curriculum (uniform goals) is a row of its own."""
+    (:data:`OUT_FLY_LENGTH`); a run's GCPO w/o curriculum (uniform goals) is a row of its own. A run
+    that did not fly its PID itself (an experiment that ran only GCPO's stages) reads the flight of
+    another run on the same :data:`DEMONSTRATOR_EVAL_PARAMS` (the PID cell marked †, a note names
+    both runs)."""
     rows, used = [], []
     base = runs[0] if runs else None
     affected_by = {DEMONSTRATOR: lambda k: k == "collect_demos.demonstrator",
                    "bc": lambda k: k in DEMONSTRATOR_KEYS, "gcpo": lambda k: True}  # fmt: skip
     copied = _shared_uniform(runs)
+    own_pid = {r.name: not _baseline_copy(r, base, DEMONSTRATOR, affected_by[DEMONSTRATOR])
+               and seed_stat(r, DEMONSTRATOR) is not None and bool(_mean_length(r, DEMONSTRATOR)) for r in runs}  # fmt: skip
+    donors: list[tuple[Run, Run]] = []
     for r in runs:
         allowed = (k in DEMONSTRATOR_KEYS or k.startswith(PPO_PREFIX) or _free(k) for k in r.changed)
         if r.params.get("env.task", "vvc") != "vvc" or not all(allowed):
             continue
         methods = (DEMONSTRATOR, "bc")
-        stats = {m: None if _baseline_copy(r, base, m, affected_by[m]) else seed_stat(r, m) for m in methods}
-        lengths = {m: _mean_length(r, m) if stats[m] is not None else [] for m in methods}
-        if stats[DEMONSTRATOR] is None or not lengths[DEMONSTRATOR]:
+        pid_run = r if own_pid[r.name] else _demonstrator_donor(r, runs, own_pid)
+        if pid_run is None:
             continue
+        stats = {DEMONSTRATOR: seed_stat(pid_run, DEMONSTRATOR),
+                 "bc": None if _baseline_copy(r, base, "bc", affected_by["bc"]) else seed_stat(r, "bc")}  # fmt: skip
+        lengths = {DEMONSTRATOR: _mean_length(pid_run, DEMONSTRATOR),
+                   "bc": _mean_length(r, "bc") if stats["bc"] is not None else []}  # fmt: skip
         budget = r.params.get(f"{PPO_PREFIX}total_steps")
         trained = [_steps_label(int(budget)) if isinstance(budget, (int, float)) else "?"] + [
             f"{k[len(PPO_PREFIX):]} {r.changed[k]}" for k in sorted(r.changed)
@@ -723,8 +754,12 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
             if r not in used:
                 used.append(r)
             length = _mean_length(r, variant)
+            if pid_run is not r and (r, pid_run) not in donors:
+                donors.append((r, pid_run))
+            mark = "" if pid_run is r else " †"
             cells = [*("not run" if stats[m] is None else f"{stats[m][0]:.2f} ± {stats[m][1]:.2f} / "
-                       + (f"{mean_std(lengths[m])[0]:.1f}" if lengths[m] else "–") for m in methods),
+                       + (f"{mean_std(lengths[m])[0]:.1f}" if lengths[m] else "–")
+                       + (mark if m == DEMONSTRATOR else "") for m in methods),
                      f"{stat[0]:.2f} ± {stat[1]:.2f} / " + (f"{mean_std(length)[0]:.1f}" if length else "–")]  # fmt: skip
             pairs = _success_and_length(r, variant)
             seeds = ", ".join(f"{v:.1f} / " + ("–" if n is None else f"{n:.1f}") for v, n in pairs)
@@ -752,6 +787,11 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
         *(rows or ["| – | – | – | not run | not run | not run | – | – | – |"]),
         "",
         _used(used),
+        *([] if not donors else [
+            "",
+            "† The PID flown by another run with the same demonstrator, evaluation goals and env "
+            "(`evaluate_demonstrator`'s params): "
+            + "; ".join(f"`{r.name}`'s by `{d.name}`" for r, d in donors) + "."]),
     ]
 
 
