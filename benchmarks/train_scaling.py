@@ -19,16 +19,16 @@ evaluation rounds and the rollouts' policy forward (all four split over the work
 forward in the workers' blocks, ``gcpo.rl.workers.BlockForward``); the rest (SB3's
 bookkeeping, the curriculum's mixture fits) stays on one core (Amdahl:
 ``s(w) = 1 / ((1 - f) + f / w)``). It also measures how fast a process steps an env while a
-second one does on the other core, against alone (``two_process_contention``): with Amdahl's
-bound, the most two workers could give if every split part split perfectly and pipes cost
-nothing.
+second one does on the other core, against alone (``two_process_contention``, the median of
+``--contention-rounds`` alternations, each round's ratio beside it): with Amdahl's bound, the
+most two workers could give if every split part split perfectly and pipes cost nothing.
 
 The projection takes the measured rates of this run and the stage figures of the committed
 default run (``metrics/``) and states its assumptions in the record. Prints JSON (also written
 to ``benchmarks/results/train_scaling.json`` with the machine, ``record.py``).
 
     python benchmarks/train_scaling.py [--steps 200000] [--repeats 2] [--workers 1 2] [--serial-update]
-                                       [--central-forward]
+                                       [--central-forward] [--contention-rounds 3]
 """
 
 from __future__ import annotations
@@ -132,10 +132,11 @@ def _single_env_rate(seconds: float, seed: int, queue) -> None:
     queue.put(one_env_rate(seconds, seed=seed)[0])
 
 
-def contention(seconds: float) -> float:
+def contention(seconds: float, rounds: int = 1) -> tuple[float, list[float]]:
     """How fast one env steps while another process steps its own on the other core, against
     alone (each in a fresh process): what the cores, caches and memory of this machine leave a
-    process when every core is busy, the ceiling of any split of the work over two processes."""
+    process when every core is busy, the ceiling of any split of the work over two processes.
+    ``rounds`` alternations of (alone, together): the median of their ratios, and each round's."""
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
@@ -150,9 +151,12 @@ def contention(seconds: float) -> float:
             p.join()
         return rates
 
-    alone = run(1)[0]
-    together = run(2)
-    return sum(together) / len(together) / alone
+    ratios = []
+    for _ in range(rounds):
+        alone = run(1)[0]
+        together = run(2)
+        ratios.append(sum(together) / len(together) / alone)
+    return float(sorted(ratios)[len(ratios) // 2]), [round(x, 3) for x in ratios]
 
 
 def amdahl(f: float, w: float) -> float:
@@ -279,6 +283,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--env-seconds", type=float, default=5.0, help="seconds of the env-only measurement")
+    ap.add_argument("--contention-rounds", type=int, default=3,
+                    help="alternations of one env alone and two side by side (the median ratio is kept)")
     ap.add_argument("--serial-update", action="store_true",
                     help="also run 2 workers with the update on one thread (the update's threads' share)")
     ap.add_argument("--central-forward", action="store_true",
@@ -287,6 +293,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if 1 not in args.workers:
         ap.error("--workers must include 1 (the baseline)")
+    if args.contention_rounds < 1:
+        ap.error(f"--contention-rounds {args.contention_rounds}: allowed: an integer >= 1")
     arms = ([(w, None) for w in args.workers] + ([(2, 1)] if args.serial_update else [])
             + ([(2, "central")] if args.central_forward else []))
     names = {None: "", 1: "_serial_update", "central": "_central_forward"}
@@ -308,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
                   flush=True)
     env1 = env_rate(1, args.env_seconds)
     env_w = {w: env_rate(w, args.env_seconds) for w in args.workers if w != 1}
-    busy = contention(args.env_seconds)
+    busy, busy_rounds = contention(args.env_seconds, args.contention_rounds)
     mean = {a: sum(v) / len(v) for a, v in rates.items()}
     base = mean[(1, None)]
     env_share = min(0.999, base / env1)
@@ -335,6 +343,7 @@ def main(argv: list[str] | None = None) -> int:
                             "evaluations": round(eval_share, 3), "forward": round(fwd_share, 3),
                             "serial_rest": round(1 - f, 3)},
         "two_process_contention": round(busy, 3),
+        "two_process_contention_rounds": busy_rounds,
         "two_worker_bound": {
             "amdahl_all_split": round(amdahl(f, 2), 3),
             "with_contention": round(amdahl(f, 2) * busy, 3),
