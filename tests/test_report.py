@@ -270,13 +270,16 @@ def test_gcpo_is_held_against_the_demonstrator_it_learnt_from_on_every_seed():
     runs[-1].params["evaluate.n_goals"] = 500  # no run flew its PID on its goals
     text = "\n".join(demonstrator_section(runs))
     rows = [ln for ln in text.splitlines() if ln.startswith("| classic") or ln.startswith("| energy")]
-    assert len(rows) == 4, text  # a run that changed the curriculum, or has no PID evaluation, is not a row
+    assert len(rows) == 5, text  # a run with no PID evaluation on its params is not a row
     assert rows[0] == ("| classic | D_E^1 | 1.6M | 36.50 ± 0.00 / 187.5 | 59.00 ± 1.00 / 130.5 | 51.50 ± 0.50 / 151.0 | "
                        "52.0 / 150.0, 51.0 / 152.0 | 0.80, 0.81 | no |")
     assert rows[1].endswith("| 99.5 / 100.0, 99.0 / 101.0 | 0.79, 0.80 | yes |")  # >= 99 % and <= 0.8 x 127 steps
     assert rows[2].endswith("| no |")  # 98 % on one seed: below the PID's 99 %
-    assert rows[3].startswith("| energy | D_E^0 | 10M, kl_coef 0.001 | ") and rows[3].endswith("| no |")
-    assert text.endswith("Runs: `this`, `beats`, `one-seed-short`, `long`.")
+    assert rows[3].startswith("| energy | D_E^0 | 1.6M, kappa 0.99 | ") and rows[3].endswith("| yes |")  # the curriculum's
+    assert rows[4].startswith("| energy | D_E^0 | 10M, kl_coef 0.001 | ") and rows[4].endswith("| no |")
+    assert text.endswith("Runs: `this`, `beats`, `one-seed-short`, `other-change`, `long`.")
+    odd = run("odd", dict(energy, **{"evaluate.n_goals": 500}), [1.0, 1.0], [90.0, 90.0])  # not GCPO's training
+    assert not [ln for ln in demonstrator_section([runs[0], odd]) if ln.startswith("| energy")]
     assert "| – | – | – | not run |" in "\n".join(demonstrator_section([]))
     # an experiment that did not run GCPO's stages reports this run's file for them: not its row
     copy = run("copy", dict(energy, **{"train_gcpo.ppo.total_steps": 4_000_000}), [0.52, 0.51], [150.0, 152.0])

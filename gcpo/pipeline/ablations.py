@@ -645,6 +645,11 @@ PPO settings, :data:`PPO_PREFIX`)"""
 PPO_PREFIX = "train_gcpo.ppo."
 """GCPO's PPO settings (its budget among them): a run of the demonstrator table may change them,
 and its row says which it changed"""
+CURRICULUM_PREFIX = "train_gcpo.curriculum."
+"""the keys the curriculum section's arms may differ in"""
+TRAINED_PREFIXES = (PPO_PREFIX, CURRICULUM_PREFIX)
+"""how GCPO trained: its PPO settings and its curriculum's (the source of its behavioural goals);
+a run of the demonstrator table may change them, and its row names what it changed"""
 OUT_FLY_LENGTH = 0.8
 """a policy out-flies its demonstrator when, on every seed, it succeeds on at least as many
 evaluation goals and its successes take at most this fraction of the demonstrator's mean length"""
@@ -715,7 +720,7 @@ def _baseline_copy(run: Run, base: Run | None, method: str, affects) -> bool:
 def demonstrator_section(runs: Sequence[Run]) -> list[str]:
     """GCPO against the demonstrator it learnt from, per run on the F-16 that evaluated both
     (``evaluate_demonstrator``) and changed at most the demonstrator, the demonstration level and
-    GCPO's PPO settings (:data:`PPO_PREFIX`, named in the row): NMR success and mean length of
+    GCPO's PPO and curriculum settings (:data:`TRAINED_PREFIXES`, named in the row): NMR success and mean length of
     successes of the PID, BC and GCPO (per seed), and whether GCPO out-flies the PID on every seed
     (:data:`OUT_FLY_LENGTH`); a run's GCPO w/o curriculum (uniform goals) is a row of its own. A run
     that did not fly its PID itself (an experiment that ran only GCPO's stages) reads the flight of
@@ -730,7 +735,7 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
                and seed_stat(r, DEMONSTRATOR) is not None and bool(_mean_length(r, DEMONSTRATOR)) for r in runs}  # fmt: skip
     donors: list[tuple[Run, Run]] = []
     for r in runs:
-        allowed = (k in DEMONSTRATOR_KEYS or k.startswith(PPO_PREFIX) or _free(k) for k in r.changed)
+        allowed = (k in DEMONSTRATOR_KEYS or k.startswith(TRAINED_PREFIXES) or _free(k) for k in r.changed)
         if r.params.get("env.task", "vvc") != "vvc" or not all(allowed):
             continue
         methods = (DEMONSTRATOR, "bc")
@@ -743,8 +748,8 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
                    "bc": _mean_length(r, "bc") if stats["bc"] is not None else []}  # fmt: skip
         budget = r.params.get(f"{PPO_PREFIX}total_steps")
         trained = [_steps_label(int(budget)) if isinstance(budget, (int, float)) else "?"] + [
-            f"{k[len(PPO_PREFIX):]} {r.changed[k]}" for k in sorted(r.changed)
-            if k.startswith(PPO_PREFIX) and k != f"{PPO_PREFIX}total_steps"]  # fmt: skip
+            f"{k.split('.')[-1]} {r.changed[k]}" for k in sorted(r.changed)
+            if k.startswith(TRAINED_PREFIXES) and k != f"{PPO_PREFIX}total_steps"]  # fmt: skip
         for variant, label in (("gcpo", []), ("gcpo_no_curriculum", ["uniform goals (w/o curriculum)"])):
             stat = seed_stat(r, variant)
             if stat is None or _baseline_copy(r, base, variant, affected_by["gcpo"]):
@@ -778,8 +783,9 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
         "(`collect_demos.demonstrator`, flown once by `evaluate_demonstrator`), BC and GCPO (mean ± std over seeds). "
         f"GCPO out-flies its demonstrator when every seed succeeds at least as often and its successes take at most "
         f"{OUT_FLY_LENGTH} of the PID's mean length. Runs: this one, and experiments that changed only the "
-        "demonstrator, the demonstration level (`pretrain_bc.demos`) and GCPO's PPO settings (`train_gcpo.ppo`: "
-        "its budget and the settings a row names beside it); GCPO w/o curriculum (uniform behavioural goals) is a "
+        "demonstrator, the demonstration level (`pretrain_bc.demos`) and GCPO's PPO and curriculum settings "
+        "(`train_gcpo.ppo`, `train_gcpo.curriculum`: its budget and the settings a row names beside it); "
+        "GCPO w/o curriculum (uniform behavioural goals) is a "
         "row of its own where a run evaluated it.",
         "",
         "| PID | BC on | GCPO trained | PID | BC | GCPO | GCPO per seed | GCPO length / PID's | out-flies the PID |",
@@ -795,8 +801,6 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
     ]
 
 
-CURRICULUM_PREFIX = "train_gcpo.curriculum."
-"""the keys the curriculum section's arms may differ in"""
 
 
 def _only_curriculum_differs(run: Run, base: Run) -> bool:
