@@ -280,11 +280,10 @@ def test_gcpo_is_held_against_the_demonstrator_it_learnt_from_on_every_seed():
     assert text.endswith("Runs: `this`, `beats`, `one-seed-short`, `other-change`, `long`.")
     odd = run("odd", dict(energy, **{"evaluate.n_goals": 500}), [1.0, 1.0], [90.0, 90.0])  # not GCPO's training
     assert not [ln for ln in demonstrator_section([runs[0], odd]) if ln.startswith("| energy")]
-    # a curriculum ablation that did not fly its PID is the curriculum section's, not a row here
-    cur = _run("cur", dict(energy, **{"train_gcpo.curriculum.sampler": "discern"}),
-               {"metrics/evaluate/gcpo.json": _evals([0.9, 0.9], [120.0, 120.0])})  # fmt: skip
+    # a curriculum ablation on this run's demonstrations is the curriculum section's, not a row here
+    cur = run("cur", {"train_gcpo.curriculum.sampler": "discern"}, [0.9, 0.9], [120.0, 120.0], pid=(0.365, 187.5))
     cur.params["train_gcpo.ppo.total_steps"] = 1_600_000
-    assert not [ln for ln in demonstrator_section([runs[0], runs[1], cur]) if "discern" in ln]
+    assert not [ln for ln in demonstrator_section([runs[0], cur]) if "discern" in ln]
     assert "| – | – | – | not run |" in "\n".join(demonstrator_section([]))
     # an experiment that did not run GCPO's stages reports this run's file for them: not its row
     copy = run("copy", dict(energy, **{"train_gcpo.ppo.total_steps": 4_000_000}), [0.52, 0.51], [150.0, 152.0])

@@ -720,7 +720,7 @@ def _baseline_copy(run: Run, base: Run | None, method: str, affects) -> bool:
 def demonstrator_section(runs: Sequence[Run]) -> list[str]:
     """GCPO against the demonstrator it learnt from, per run on the F-16 that evaluated both
     (``evaluate_demonstrator``) and changed at most the demonstrator, the demonstration level and
-    GCPO's PPO settings (and its curriculum's where the run flew its PID itself: :data:`TRAINED_PREFIXES`,
+    GCPO's PPO settings (and its curriculum's on another demonstrator's route: :data:`TRAINED_PREFIXES`,
     named in the row): NMR success and mean length of
     successes of the PID, BC and GCPO (per seed), and whether GCPO out-flies the PID on every seed
     (:data:`OUT_FLY_LENGTH`); a run's GCPO w/o curriculum (uniform goals) is a row of its own. A run
@@ -736,9 +736,9 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
                and seed_stat(r, DEMONSTRATOR) is not None and bool(_mean_length(r, DEMONSTRATOR)) for r in runs}  # fmt: skip
     donors: list[tuple[Run, Run]] = []
     for r in runs:
-        # a change to the curriculum only where the run flew its PID itself (the curriculum's own
-        # ablations, run for GCPO alone, are the curriculum section's)
-        prefixes = TRAINED_PREFIXES if own_pid[r.name] else (PPO_PREFIX,)
+        # a change to the curriculum only on another demonstrator's route (the curriculum's ablations
+        # on this run's demonstrations are the curriculum section's)
+        prefixes = TRAINED_PREFIXES if "collect_demos.demonstrator" in r.changed else (PPO_PREFIX,)
         allowed = (k in DEMONSTRATOR_KEYS or k.startswith(prefixes) or _free(k) for k in r.changed)
         if r.params.get("env.task", "vvc") != "vvc" or not all(allowed):
             continue
@@ -788,8 +788,8 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
         f"GCPO out-flies its demonstrator when every seed succeeds at least as often and its successes take at most "
         f"{OUT_FLY_LENGTH} of the PID's mean length. Runs: this one, and experiments that changed only the "
         "demonstrator, the demonstration level (`pretrain_bc.demos`) and GCPO's PPO settings (`train_gcpo.ppo`: "
-        "its budget and the settings a row names beside it), and its curriculum's (`train_gcpo.curriculum`) where "
-        "the run flew the PID too; "
+        "its budget and the settings a row names beside it), and its curriculum's (`train_gcpo.curriculum`) on "
+        "another demonstrator's route (on this run's, the curriculum's arms are the section below theirs); "
         "GCPO w/o curriculum (uniform behavioural goals) is a "
         "row of its own where a run evaluated it.",
         "",
