@@ -43,6 +43,7 @@ import argparse
 import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -101,6 +102,25 @@ def fly_pid(env, goal, demonstrator: str = "energy") -> tuple[np.ndarray, int | 
         obs, _, terminated, truncated, info = env.step(a.astype(np.float32))
         if terminated or truncated:
             return np.array(actions), (int(info["steps"]) if info["is_success"] else None)
+
+
+def policy_flights(models: Path, seed: int, goals, env_p, n_envs: int) -> list[tuple[np.ndarray, int | None]]:
+    """Per goal, a trained policy's deterministic flight: its clipped actions ``(T, 4)`` and its NMR
+    success length (``None`` when it failed), flown by the evaluator
+    (:func:`gcpo.rl.evaluate_policy_on_goals`)."""
+    import torch
+
+    from gcpo.pipeline.evaluate import ACTOR_FILES, load_actor
+    from gcpo.rl import evaluate_policy_on_goals
+
+    torch.set_num_threads(1)
+    folder = models / f"seed_{seed}"
+    if not (folder / ACTOR_FILES["gcpo"]).is_file():
+        raise SystemExit(f"error: --start-models {models}: no {ACTOR_FILES['gcpo']} in {folder}")
+    ev = evaluate_policy_on_goals(load_actor("gcpo", str(folder)), goals, env_kwargs=env_p.env_kwargs(),
+                                  n_envs=n_envs, record_actions=True)  # fmt: skip
+    return [(np.asarray(a, dtype=np.float64), int(n) if ok else None)
+            for a, n, ok in zip(ev.actions_nmr, ev.length_nmr, ev.success_nmr)]  # fmt: skip
 
 
 def offsets(theta: np.ndarray, horizon: int, knot: int) -> np.ndarray:
@@ -163,6 +183,10 @@ def main(argv: list[str] | None = None) -> int:
     for flag, kind, default, allowed, text in OPTIONS:
         ap.add_argument(flag, type=kind, default=default, help=f"{text} (default {default}; allowed: {allowed.__doc__})")
     ap.add_argument("--demonstrator", default="energy")
+    ap.add_argument("--start-models", type=Path, default=None,
+                    help="a train_gcpo output folder: start each search from its policy's flight where that is a "
+                         "success shorter than the PID's (another basin than the PID's flight)")
+    ap.add_argument("--start-seed", type=int, default=0, help="the seed_<s> policy of --start-models")
     record.add_record_name(ap, "min_time")
     record.add_arguments(ap)
     args = ap.parse_args(argv)
@@ -174,8 +198,9 @@ def main(argv: list[str] | None = None) -> int:
     from gcpo.envs import VelocityVectorControlEnv
 
     env_p = out_fly.vvc_env()
-    goals, _, start = out_fly.seeded_goals(env_p, args.goals, args.goal_seed)
+    goals, ev_p, start = out_fly.seeded_goals(env_p, args.goals, args.goal_seed)
     angles, _ = out_fly.goal_demand(goals, start)
+    starts = policy_flights(args.start_models, args.start_seed, goals, env_p, ev_p.n_envs) if args.start_models else None
     env = VelocityVectorControlEnv(**env_p.env_kwargs())
     rows, t0 = [], time.perf_counter()
     for i, goal in enumerate(goals):
@@ -184,12 +209,17 @@ def main(argv: list[str] | None = None) -> int:
         if length is None:
             rows.append({"goal": goal, "pid_length": None})
             continue
-        best, replayed, history = search(env, goal, actions, length, args, np.random.default_rng([args.seed, i]))
+        base, base_len, origin = actions, length, "pid"
+        if starts is not None and starts[i][1] is not None and starts[i][1] < length:
+            base, base_len, origin = starts[i][0], starts[i][1], "policy"
+        best, replayed, history = search(env, goal, base, base_len, args, np.random.default_rng([args.seed, i]))
+        history = [min(h, length) for h in history]  # the PID's flight stays a success of length L
+        best = min(best, float(length))
         rows.append({"goal": [round(x, 3) for x in goal], "angle_deg": round(angles[i], 1), "pid_length": length,
-                     "replay_length": replayed, "best_length": best, "ratio": round(best / length, 4),
-                     "history": history})  # fmt: skip
-        print(f"goal {i + 1}/{len(goals)} (turn {angles[i]:.0f} deg): PID {length}, search {best:.0f} "
-              f"({best / length:.3f}) [{time.perf_counter() - t0:.0f} s]", file=sys.stderr, flush=True)  # fmt: skip
+                     "start": origin, "start_length": base_len, "replay_length": replayed, "best_length": best,
+                     "ratio": round(best / length, 4), "history": history})  # fmt: skip
+        print(f"goal {i + 1}/{len(goals)} (turn {angles[i]:.0f} deg): PID {length}, start ({origin}) {base_len}, "
+              f"search {best:.0f} ({best / length:.3f}) [{time.perf_counter() - t0:.0f} s]", file=sys.stderr, flush=True)  # fmt: skip
     env.close()
     reached = [i for i, r in enumerate(rows) if r["pid_length"] is not None]  # rows[i] is goal i's
     ok = [rows[i] for i in reached]
@@ -211,7 +241,10 @@ def main(argv: list[str] | None = None) -> int:
         "start_v_mu_chi": [round(x, 3) for x in start],
         "n_r": int(env_p.n_r),
         "pid_successes": len(ok),
-        "replays_match_the_pid": all(r["replay_length"] == r["pid_length"] for r in ok),
+        "replays_match_the_start": all(r["replay_length"] == r["start_length"] for r in ok),
+        "start_models": None if args.start_models is None else str(args.start_models),
+        "starts_from_the_policy": sum(r["start"] == "policy" for r in ok),
+        "start_mean_length": round(float(np.mean([r["start_length"] for r in ok])), 2) if ok else None,
         "pid_mean_length": round(pid_mean, 2) if ok else None,
         "search_mean_length": round(float(np.mean([r["best_length"] for r in ok])), 2) if ok else None,
         "length_ratio_mean": round(float(np.mean(ratios)), 4) if ok else None,
