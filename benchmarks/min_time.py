@@ -18,6 +18,11 @@ scored by its NMR success length; one that does not succeed within ``L`` steps s
 plus ``100 ×`` its smallest goal distance (``+ 100`` when it crashed or left the envelope), so
 the search is pulled towards the goal before it finds a shorter success.
 
+``--start-models DIR --start-seed S`` starts each search from a trained policy's flight instead
+(its ``seed_S`` policy, flown by the evaluator, its clipped actions replayed) wherever that flight
+is a success shorter than the PID's: another basin than the PID's flight, so two searches that
+end at the same ratio from both starts say more than one.
+
 A found sequence is a real flight of the env (the same ``step`` a policy uses), so its length is
 achievable: the search bounds the shortest flight from above. It is a local search around the
 PID's flight; a shorter flight of another shape may exist, so a search that finds no 0.8 is
@@ -32,6 +37,7 @@ NAME`` writes ``NAME.json``).
 
     python benchmarks/min_time.py [--goals 16] [--goal-seed 777] [--pop 64] [--iters 60]
                                   [--knot 10] [--sigma 0.4] [--elite 0.15] [--seed 0]
+                                  [--start-models DIR --start-seed S]
 
 About 8 minutes on one core with the defaults (``min_time_long.json`` is their record; the
 wider search ``--sigma 1.0 --knot 5``, ``min_time_wide.json``, ends at the same ratio).

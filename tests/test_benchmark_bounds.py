@@ -170,3 +170,35 @@ def test_min_time_replays_the_pids_flight_exactly_and_never_reports_a_longer_one
 def test_min_time_refuses_a_bad_option_in_one_line():
     p = _script("min_time.py", "--pop", "2", "--no-save")
     assert p.returncode == 2 and p.stderr.strip().splitlines()[-1].endswith("--pop 2: allowed: >= 4")
+
+
+def test_min_time_can_start_from_a_policys_flights_which_replay_exactly(tmp_path):
+    """A policy's flights, as the evaluator flies them (clipped actions recorded), are open-loop
+    sequences of the box: each success replays in its own length, so a search can start from it."""
+    import min_time
+    import torch as th
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from gcpo.envs import VelocityVectorControlEnv
+    from gcpo.envs.props import ACTION_HIGH, ACTION_LOW
+    from gcpo.pipeline.models import policy_spaces, save_policy
+    from gcpo.rl.policies import make_policy_kwargs
+
+    env_p = out_fly.vvc_env()
+    th.manual_seed(0)
+    policy = ActorCriticPolicy(*policy_spaces(env_p), lambda _: 1e-3, **make_policy_kwargs(log_std_init=-1.0))
+    (tmp_path / "seed_3").mkdir()
+    save_policy(policy, tmp_path / "seed_3" / "final_policy.pt")
+    goals = np.array([[220.0, 20.0, 40.0], [180.0, -10.0, -30.0]])
+    flights = min_time.policy_flights(tmp_path, 3, goals, env_p, 2)
+    env = VelocityVectorControlEnv(**env_p.env_kwargs())
+    assert len(flights) == 2
+    for goal, (actions, length) in zip(goals, flights):
+        assert actions.ndim == 2 and actions.shape[1] == 4 and len(actions) > 0
+        assert np.all(actions >= ACTION_LOW - 1e-6) and np.all(actions <= ACTION_HIGH + 1e-6)
+        score = min_time.replay(env, [float(x) for x in goal], actions, ACTION_LOW, ACTION_HIGH)
+        assert score == length if length is not None else score > len(actions)  # a failure scores above its length
+    env.close()
+    p = _script("min_time.py", "--goals", "1", "--start-models", str(tmp_path), "--start-seed", "0", "--no-save")
+    assert p.returncode == 1
+    assert p.stderr.strip().splitlines()[-1] == f"error: --start-models {tmp_path}: no final_policy.pt in {tmp_path / 'seed_0'}"
