@@ -18,6 +18,8 @@ scored by its NMR success length; one that does not succeed within ``L`` steps s
 plus ``100 ×`` its smallest goal distance (``+ 100`` when it crashed or left the envelope), so
 the search is pulled towards the goal before it finds a shorter success.
 
+``--restarts R`` runs the search R times more, each ``--iters`` long, from the best flight found
+so far with the first spread (a local search that has settled can leave its basin that way).
 ``--start-models DIR --start-seed S`` starts each search from a trained policy's flight instead
 (its ``seed_S`` policy, flown by the evaluator, its clipped actions replayed) wherever that flight
 is a success shorter than the PID's: another basin than the PID's flight, so two searches that
@@ -37,7 +39,7 @@ NAME`` writes ``NAME.json``).
 
     python benchmarks/min_time.py [--goals 16] [--goal-seed 777] [--pop 64] [--iters 60]
                                   [--knot 10] [--sigma 0.4] [--elite 0.15] [--seed 0]
-                                  [--start-models DIR --start-seed S]
+                                  [--restarts 0] [--start-models DIR --start-seed S]
 
 About 8 minutes on one core with the defaults (``min_time_long.json`` is their record; the
 wider search ``--sigma 1.0 --knot 5``, ``min_time_wide.json``, ends at the same ratio).
@@ -88,6 +90,7 @@ OPTIONS = (
     ("--sigma", float, 0.4, _positive, "the first standard deviation, in half action ranges"),
     ("--elite", float, 0.15, _share, "the share of a population that refits the search"),
     ("--seed", int, 0, _at_least(0), "the seed of the search"),
+    ("--restarts", int, 0, _at_least(0), "restarts of the search from its best flight with the first spread, each --iters long"),
 )
 """the search's options: flag, type, default, the check of its value (its docstring says what is
 allowed) and what it sets"""
@@ -157,20 +160,24 @@ def replay(env, goal, actions: np.ndarray, low: np.ndarray, high: np.ndarray) ->
 
 
 def search(env, goal, pid_actions: np.ndarray, length: int, args, rng: np.random.Generator):
-    """The cross-entropy search around the PID's flight (``length`` steps): the shortest success
-    length it found, the score of the PID's replay and the best score after each iteration."""
+    """The cross-entropy search around a start flight (the PID's or a policy's, ``length`` steps;
+    ``args.restarts`` times more from the best flight so far with the first spread): the shortest
+    success length it found, the score of the start's replay and the best score after each iteration."""
     from gcpo.envs.props import ACTION_HIGH, ACTION_LOW
 
     low, high = ACTION_LOW.astype(np.float64), ACTION_HIGH.astype(np.float64)
     base = pid_actions[:length]
     n_knots = length // args.knot + 2
     mu = np.zeros((n_knots, 4))
-    sigma = np.full((n_knots, 4), args.sigma) * (high - low) / 2.0
+    sigma0 = np.full((n_knots, 4), args.sigma) * (high - low) / 2.0
+    sigma = sigma0.copy()
     best_theta, best = mu.copy(), replay(env, goal, base, low, high)
     replayed = best
     n_elite = max(2, int(round(args.elite * args.pop)))
     history = []
-    for _ in range(args.iters):
+    for it in range(args.iters * (1 + getattr(args, "restarts", 0))):
+        if it and it % args.iters == 0:  # a restart: around the best flight so far, with the first spread
+            mu, sigma = best_theta.copy(), sigma0.copy()
         thetas = mu + sigma * rng.standard_normal((args.pop, n_knots, 4))
         thetas[0] = best_theta
         scores = np.array([replay(env, goal, base + offsets(th, length, args.knot), low, high) for th in thetas])
@@ -227,6 +234,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"goal {i + 1}/{len(goals)} (turn {angles[i]:.0f} deg): PID {length}, start ({origin}) {base_len}, "
               f"search {best:.0f} ({best / length:.3f}) [{time.perf_counter() - t0:.0f} s]", file=sys.stderr, flush=True)  # fmt: skip
     env.close()
+    n_iters = args.iters * (1 + args.restarts)
     reached = [i for i, r in enumerate(rows) if r["pid_length"] is not None]  # rows[i] is goal i's
     ok = [rows[i] for i in reached]
     ratios = [r["ratio"] for r in ok]
@@ -243,7 +251,8 @@ def main(argv: list[str] | None = None) -> int:
         "goals": args.goals,
         "goal_seed": args.goal_seed,
         "search": {"pop": args.pop, "iters": args.iters, "knot": args.knot, "sigma": args.sigma,
-                   "elite": args.elite, "seed": args.seed, "demonstrator": args.demonstrator},  # fmt: skip
+                   "elite": args.elite, "seed": args.seed, "restarts": args.restarts,
+                   "demonstrator": args.demonstrator},  # fmt: skip
         "start_v_mu_chi": [round(x, 3) for x in start],
         "n_r": int(env_p.n_r),
         "pid_successes": len(ok),
@@ -261,7 +270,8 @@ def main(argv: list[str] | None = None) -> int:
         "by_angle": by_angle,
         "ratio_of_means_by_iteration": {str(k): round(float(np.mean([min(r["history"][k - 1], r["pid_length"]) for r in ok]))
                                                       / pid_mean, 4)
-                                        for k in sorted({1, 2, 5, 10, 20, 40, 80, args.iters}) if k <= args.iters} if ok else None,
+                                        for k in sorted({1, 2, 5, 10, 20, 40, 80, 120, 160, args.iters, n_iters})
+                                        if k <= n_iters} if ok else None,
         "seconds": round(time.perf_counter() - t0, 1),
         "per_goal": rows,
     }
