@@ -163,8 +163,11 @@ def test_min_time_replays_the_pids_flight_exactly_and_never_reports_a_longer_one
     assert min_time.replay(env, goal, actions[: length // 2], ACTION_LOW, ACTION_HIGH) > length // 2 + 1
     args = SimpleNamespace(knot=10, sigma=0.25, pop=6, elite=0.5, iters=2)
     best, replayed, history = min_time.search(env, goal, actions, length, args, np.random.default_rng(0))
-    env.close()
     assert replayed == length and best <= length and len(history) == 2 and history == sorted(history, reverse=True)
+    args.restarts = 1  # once more from the best flight: twice the iterations, and never worse
+    best2, _, history2 = min_time.search(env, goal, actions, length, args, np.random.default_rng(0))
+    env.close()
+    assert len(history2) == 4 and history2[:2] == history and history2 == sorted(history2, reverse=True) and best2 <= best
 
 
 def test_min_time_refuses_a_bad_option_in_one_line():
