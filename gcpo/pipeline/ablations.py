@@ -789,7 +789,7 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
         f"{OUT_FLY_LENGTH} of the PID's mean length. Runs: this one, and experiments that changed only the "
         "demonstrator, the demonstration level (`pretrain_bc.demos`) and GCPO's PPO settings (`train_gcpo.ppo`: "
         "its budget and the settings a row names beside it), and its curriculum's (`train_gcpo.curriculum`) on "
-        "another demonstrator's route (on this run's, the curriculum's arms are the section below theirs); "
+        "another demonstrator's route (on this run's, the curriculum's arms are in the self-curriculum section); "
         "GCPO w/o curriculum (uniform behavioural goals) is a "
         "row of its own where a run evaluated it.",
         "",
