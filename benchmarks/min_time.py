@@ -175,7 +175,7 @@ def search(env, goal, pid_actions: np.ndarray, length: int, args, rng: np.random
     replayed = best
     n_elite = max(2, int(round(args.elite * args.pop)))
     history = []
-    for it in range(args.iters * (1 + getattr(args, "restarts", 0))):
+    for it in range(args.iters * (1 + args.restarts)):
         if it and it % args.iters == 0:  # a restart: around the best flight so far, with the first spread
             mu, sigma = best_theta.copy(), sigma0.copy()
         thetas = mu + sigma * rng.standard_normal((args.pop, n_knots, 4))
@@ -226,8 +226,6 @@ def main(argv: list[str] | None = None) -> int:
         if starts is not None and starts[i][1] is not None and starts[i][1] < length:
             base, base_len, origin = starts[i][0], starts[i][1], "policy"
         best, replayed, history = search(env, goal, base, base_len, args, np.random.default_rng([args.seed, i]))
-        history = [min(h, length) for h in history]  # the PID's flight stays a success of length L
-        best = min(best, float(length))
         rows.append({"goal": [round(x, 3) for x in goal], "angle_deg": round(angles[i], 1), "pid_length": length,
                      "start": origin, "start_length": base_len, "replay_length": replayed, "best_length": best,
                      "ratio": round(best / length, 4), "history": history})  # fmt: skip

@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import sys
 import time
 from dataclasses import replace
@@ -156,7 +157,7 @@ def contention(seconds: float, rounds: int = 1) -> tuple[float, list[float]]:
         alone = run(1)[0]
         together = run(2)
         ratios.append(sum(together) / len(together) / alone)
-    return float(sorted(ratios)[len(ratios) // 2]), [round(x, 3) for x in ratios]
+    return float(statistics.median(ratios)), [round(x, 3) for x in ratios]
 
 
 def amdahl(f: float, w: float) -> float:

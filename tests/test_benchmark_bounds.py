@@ -161,7 +161,7 @@ def test_min_time_replays_the_pids_flight_exactly_and_never_reports_a_longer_one
     assert min_time.replay(env, goal, actions, ACTION_LOW, ACTION_HIGH) == length
     # a flight that does not get there scores more than its length: every failure ranks below a success
     assert min_time.replay(env, goal, actions[: length // 2], ACTION_LOW, ACTION_HIGH) > length // 2 + 1
-    args = SimpleNamespace(knot=10, sigma=0.25, pop=6, elite=0.5, iters=2)
+    args = SimpleNamespace(knot=10, sigma=0.25, pop=6, elite=0.5, iters=2, restarts=0)
     best, replayed, history = min_time.search(env, goal, actions, length, args, np.random.default_rng(0))
     assert replayed == length and best <= length and len(history) == 2 and history == sorted(history, reverse=True)
     args.restarts = 1  # once more from the best flight: twice the iterations, and never worse

@@ -664,15 +664,12 @@ def _demonstrator_params(run: Run) -> dict[str, Any]:
             if any(k == p or k.startswith(f"{p}.") for p in DEMONSTRATOR_EVAL_PARAMS)}  # fmt: skip
 
 
-def _demonstrator_donor(run: Run, runs: Sequence[Run], own: Mapping[str, bool]) -> Run | None:
-    """The first other run that flew ``run``'s demonstrator itself (``own``: run name -> whether its
-    ``evaluate_demonstrator`` results are its own) with the same :data:`DEMONSTRATOR_EVAL_PARAMS`."""
+def _demonstrator_donor(run: Run, flown: Sequence[tuple[Run, dict[str, Any]]]) -> Run | None:
+    """The first other run of ``flown`` (the runs that flew their demonstrator themselves, each with
+    its :func:`_demonstrator_params`) with ``run``'s :data:`DEMONSTRATOR_EVAL_PARAMS`."""
     mine = _demonstrator_params(run)
-    for d in runs:
-        theirs = _demonstrator_params(d)
-        if d is run or not own.get(d.name) or set(theirs) != set(mine):
-            continue
-        if all(_same(theirs[k], v) for k, v in mine.items()):
+    for d, theirs in flown:
+        if d is not run and set(theirs) == set(mine) and all(_same(theirs[k], v) for k, v in mine.items()):
             return d
     return None
 
@@ -732,8 +729,10 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
     affected_by = {DEMONSTRATOR: lambda k: k == "collect_demos.demonstrator",
                    "bc": lambda k: k in DEMONSTRATOR_KEYS, "gcpo": lambda k: True}  # fmt: skip
     copied = _shared_uniform(runs)
-    own_pid = {r.name: not _baseline_copy(r, base, DEMONSTRATOR, affected_by[DEMONSTRATOR])
-               and seed_stat(r, DEMONSTRATOR) is not None and bool(_mean_length(r, DEMONSTRATOR)) for r in runs}  # fmt: skip
+    flown = [(r, _demonstrator_params(r)) for r in runs
+             if not _baseline_copy(r, base, DEMONSTRATOR, affected_by[DEMONSTRATOR])
+             and seed_stat(r, DEMONSTRATOR) is not None and _mean_length(r, DEMONSTRATOR)]  # fmt: skip
+    own_pid = {r.name for r, _ in flown}
     donors: list[tuple[Run, Run]] = []
     for r in runs:
         # a change to the curriculum only on another demonstrator's route (the curriculum's ablations
@@ -743,7 +742,7 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
         if r.params.get("env.task", "vvc") != "vvc" or not all(allowed):
             continue
         methods = (DEMONSTRATOR, "bc")
-        pid_run = r if own_pid[r.name] else _demonstrator_donor(r, runs, own_pid)
+        pid_run = r if r.name in own_pid else _demonstrator_donor(r, flown)
         if pid_run is None:
             continue
         stats = {DEMONSTRATOR: seed_stat(pid_run, DEMONSTRATOR),
@@ -804,8 +803,6 @@ def demonstrator_section(runs: Sequence[Run]) -> list[str]:
             "(`evaluate_demonstrator`'s params): "
             + "; ".join(f"`{r.name}`'s by `{d.name}`" for r, d in donors) + "."]),
     ]
-
-
 
 
 def _only_curriculum_differs(run: Run, base: Run) -> bool:
